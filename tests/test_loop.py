@@ -154,6 +154,36 @@ def test_a_path_is_asked_every_cycle_and_followed(backend: str) -> None:
 
 
 @both
+def test_a_loop_observer_sees_every_cycle_after_its_goal_is_on_the_wire_and_cannot_stop_the_loop(
+    backend: str,
+) -> None:
+    rig, bus = make_rig(backend)
+    seen: list[tuple[Cycle, int]] = []
+    written = lambda: len(bus.written_values(1, "Goal Position"))  # noqa: E731
+    rig.loop.add_observer(lambda cycle: seen.append((cycle, written())))
+
+    def broken(cycle: Cycle) -> None:
+        raise ZeroDivisionError("an observer's own bug")
+
+    rig.loop.add_observer(broken)
+    rig.set_joints(10 * DEG, 5 * DEG)
+    wanted = rig.loop.setpoint
+    before, packets = rig.loop.cycles, written()
+    rig.run_for(0.5)
+    assert [c.index for c, _ in seen] == list(range(before, rig.loop.cycles))  # every cycle, in order, once
+    assert all(c.setpoint is wanted and c.goal is not None for c, _ in seen)
+    counts = [n for _, n in seen]
+    assert counts == list(range(packets + 1, packets + 1 + len(counts)))  # each after its own goal packet
+    assert rig.loop.fatal is None and present(bus, 1, rig) == pytest.approx(10 * DEG, abs=0.2 * DEG)
+    rig.loop.remove_observer(broken)
+    with pytest.raises(InputError, match="not observing"):
+        rig.loop.remove_observer(broken)
+    with pytest.raises(InputError, match="callable"):
+        rig.loop.add_observer("print")  # type: ignore[arg-type]
+    rig.close()
+
+
+@both
 def test_a_bad_path_is_refused_at_once_and_one_failing_later_stops_the_loop(backend: str) -> None:
     rig, bus = make_rig(backend)
     rig.set_target(JointsTarget(10 * DEG, 0.0))

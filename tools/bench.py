@@ -38,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchmarks._timing import Row
 
 # The report's order, following the data's flow; sections not named here come after, alphabetically.
-ORDER = ("quaternion", "kinematics", "emulator", "bus", "controller", "cli")
+ORDER = ("quaternion", "kinematics", "emulator", "bus", "controller", "loop", "cli")
 
 
 def _fmt_time(seconds: float) -> str:
@@ -56,6 +56,9 @@ def _fmt(row: Row) -> str:
     if row.unit == "Hz":
         value = f"{1 / s.median:10.0f} Hz"
         spread = "computed" if s.computed else f"{1 / s.p90:.0f}-{1 / s.p10:.0f}"
+    elif row.unit != "s":  # a figure in its own unit (°/s, say): the stat holds it as it is
+        value = f"{s.median:10.3f} {row.unit}"
+        spread = "computed" if s.computed else f"{s.p10:.3f}-{s.p90:.3f}"
     else:
         value = _fmt_time(s.median)
         spread = "computed" if s.computed else f"{_fmt_time(s.p10).strip()}-{_fmt_time(s.p90).strip()}"

@@ -146,6 +146,23 @@ class ControlLoop:
         self._check_gap = True
         self._held_target: object = None  # the target _solution is for (its id is the cache key: keep it alive)
         self._latest: RigState | None = None
+        self._observers: tuple[Callable[[Cycle], None], ...] = ()
+
+    # ------------------------------------------------------------------ observers
+
+    def add_observer(self, observer: Callable[[Cycle], None]) -> None:
+        """Call ``observer(cycle)`` after every cycle, in the thread that ran it (the loop's own, or the caller of
+        ``run_for``/``track()``), once its goal packet is on the wire: for logging, telemetry, measuring. Keep it
+        short (it delays the next cycle). An exception from it is logged and does not stop the loop."""
+        if not callable(observer):
+            raise InputError(f"an observer is a callable taking one Cycle, not {observer!r}")
+        self._observers = (*self._observers, observer)
+
+    def remove_observer(self, observer: Callable[[Cycle], None]) -> None:
+        """Stop calling ``observer``; InputError when it is not observing."""
+        if observer not in self._observers:
+            raise InputError(f"{observer!r} is not observing this loop")
+        self._observers = tuple(o for o in self._observers if o is not observer)
 
     # ------------------------------------------------------------------ setpoints (any thread)
 
@@ -263,6 +280,11 @@ class ControlLoop:
             self._cycles += 1
             self._last = cycle
             self._changed.notify_all()
+        for observer in self._observers:
+            try:
+                observer(cycle)
+            except Exception:  # an observer's bug is not the rig's: the loop goes on
+                log.exception("a loop observer failed on cycle %d", cycle.index)
         return cycle
 
     def _goal(

@@ -99,7 +99,7 @@ class Row:
     section: str
     name: str
     stat: Stat
-    unit: str = "s"  # "s" per call; or "Hz" for rates where stat holds seconds per cycle
+    unit: str = "s"  # "s" per call; "Hz" for rates where stat holds seconds per cycle; else the stat in that unit
     anchor: str | None = None
     note: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
