@@ -116,6 +116,18 @@ ALLOWED: dict[str, tuple[str, ...]] = {
     ),
     # Keyframed sections as joint-space paths: pure planning on the geometry, nothing that moves a rig.
     "pantilt.scenario.paths": ("pantilt.kinematics",),
+    # The MAVLink gimbal endpoint: on top of the controller (its public setpoint API), beside the CLI.
+    "pantilt.mavlink": (
+        "pantilt.errors",
+        "pantilt._validate",
+        "pantilt.clock",
+        "pantilt.quaternion",
+        "pantilt.kinematics",
+        "pantilt.targets",
+        "pantilt.controller",
+        "pantilt.config",
+        "pantilt.mavlink",
+    ),
     "pantilt.cli": ("pantilt",),  # the top: builds a controller (or an emulator) and calls it
     "pantilt.__main__": ("pantilt.cli",),
     "pantilt": ("pantilt.errors", "pantilt._validate"),  # __init__: eager imports only; the rest is lazy (PEP 562)

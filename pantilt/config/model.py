@@ -41,6 +41,7 @@ __all__ = [
     "ControlConfig",
     "JointConfig",
     "Landmark",
+    "MavlinkConfig",
     "MountConfig",
     "Preset",
     "PresetKind",
@@ -472,6 +473,44 @@ class ControlConfig:
 
 
 @dataclass(frozen=True)
+class MavlinkConfig:
+    """``[mavlink]``: the MAVLink Gimbal Protocol v2 endpoint (``pantilt mavlink``, :mod:`pantilt.mavlink`).
+
+    ``connection``: a pymavlink connection string (``udpout:HOST:PORT``, ``udpin:HOST:PORT``, ``tcp:HOST:PORT``, a
+    serial device ``/dev/ttyAMA0,921600``); the default sends to a ground station on this host and listens on no
+    address. ``system_id``, ``component_id`` (154 = MAV_COMP_ID_GIMBAL), ``gimbal_device_id`` (1..6, an integrated
+    gimbal). ``status_rate_hz``: GIMBAL_DEVICE_ATTITUDE_STATUS a second. ``allowed_systems``: the system ids that
+    may take control (empty: any). ``signing_key_file``: a file holding the 32-byte MAVLink 2 signing key (raw, or
+    64 hex digits), relative to the config file; None: no signing. ``control_timeout_s``: a controlling client
+    whose heartbeat is not heard for this long (seconds) loses control.
+    """
+
+    connection: str = "udpout:127.0.0.1:14550"
+    system_id: int = 1
+    component_id: int = 154
+    gimbal_device_id: int = 1
+    status_rate_hz: float = 10.0
+    allowed_systems: tuple[int, ...] = ()
+    signing_key_file: str | None = None
+    control_timeout_s: float = 3.0
+
+    def to_data(self) -> dict[str, Any]:
+        """The ``[mavlink]`` table (every default explicit; the key file only when set)."""
+        data: dict[str, Any] = {
+            "connection": self.connection,
+            "system_id": self.system_id,
+            "component_id": self.component_id,
+            "gimbal_device_id": self.gimbal_device_id,
+            "status_rate_hz": self.status_rate_hz,
+            "allowed_systems": list(self.allowed_systems),
+            "control_timeout_s": self.control_timeout_s,
+        }
+        if self.signing_key_file is not None:
+            data["signing_key_file"] = self.signing_key_file
+        return data
+
+
+@dataclass(frozen=True)
 class RigConfig:
     """A whole rig, validated. ``source`` is the file it came from (or :data:`BUILTIN_SOURCE`).
 
@@ -491,6 +530,7 @@ class RigConfig:
     site: SiteConfig | None = None
     landmarks: dict[str, Landmark] = field(default_factory=dict)
     tours: dict[str, Tour] = field(default_factory=dict)
+    mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
 
     @property
     def is_builtin(self) -> bool:
@@ -589,6 +629,8 @@ class RigConfig:
         }
         if self.tours:
             data["tours"] = {name: tour.to_data() for name, tour in self.tours.items()}
+        if self.mavlink != MavlinkConfig():
+            data["mavlink"] = self.mavlink.to_data()
         return data
 
     def dump_toml(self) -> str:

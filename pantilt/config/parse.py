@@ -44,6 +44,7 @@ from pantilt.config.model import (
     ControlConfig,
     JointConfig,
     Landmark,
+    MavlinkConfig,
     MountConfig,
     Preset,
     RigConfig,
@@ -103,7 +104,7 @@ _MAX_CAMERA_OFFSET_M = 1.0  # larger is almost certainly millimetres written as 
 _ANGLE_BOUND_DEG = 360.0  # Euler angles in a config: any rotation is within ±360°
 
 _TOP_KEYS = (
-    "bus", "pan", "tilt", "mount", "camera", "site", "presets", "landmarks", "tours", "safety", "control",
+    "bus", "pan", "tilt", "mount", "camera", "site", "presets", "landmarks", "tours", "safety", "control", "mavlink",
 )
 _BUS_KEYS = ("port", "baud", "protocol", "latency_ms", "retries", "timeout_ms", "return_delay_us")
 _JOINT_KEYS = (
@@ -132,6 +133,16 @@ _SAFETY_KEYS = (
     "reboot_on_alert",
 )
 _CONTROL_KEYS = ("rate_hz", "park", "setpoint_timeout_s")
+_MAVLINK_KEYS = (
+    "connection",
+    "system_id",
+    "component_id",
+    "gimbal_device_id",
+    "status_rate_hz",
+    "allowed_systems",
+    "signing_key_file",
+    "control_timeout_s",
+)
 _TOUR_KEYS = ("steps", "repeat", "order", "seed", "direction")
 _TOUR_STEP_KEYS = ("preset", *_PRESET_KEYS, "dwell_s", "speed")
 
@@ -490,6 +501,16 @@ def _check_number(
     return number
 
 
+_MAV_SYSTEM_ID = _Integer("system_id", 1, 255, "a MAVLink system id", default=1)
+_MAV_COMPONENT_ID = _Integer(
+    "component_id", 1, 255, "a MAVLink component id", note="(154 = MAV_COMP_ID_GIMBAL, 171..175 = GIMBAL2..6)",
+    default=154,
+)
+_MAV_DEVICE_ID = _Integer("gimbal_device_id", 1, 6, "a gimbal device id", note="(an integrated gimbal)", default=1)
+_MAV_STATUS_RATE_HZ = _Number("status_rate_hz", 0.0, 100.0, "a rate", "Hz", lo_open=True, default=10.0)
+_MAV_CONTROL_TIMEOUT_S = _Number("control_timeout_s", 0.0, 60.0, "a timeout", "s", lo_open=True, default=3.0)
+
+
 # =========================================================================== parsing
 
 
@@ -546,6 +567,7 @@ def parse_config(data: Mapping[str, Any], *, source: str) -> RigConfig:
     park, park_name = _parse_park(control_table, presets, partial, geometry)
     landmarks = _parse_landmarks(top.data["landmarks"], source, partial) if top.has("landmarks") else {}
     tours = _parse_tours(top.data.get("tours", {}), source, partial, presets, geometry)
+    mavlink = _parse_mavlink(top.data["mavlink"], source) if top.has("mavlink") else MavlinkConfig()
     return dataclasses.replace(
         partial,
         presets=presets,
@@ -554,6 +576,7 @@ def parse_config(data: Mapping[str, Any], *, source: str) -> RigConfig:
         ),
         landmarks=landmarks,
         tours=tours,
+        mavlink=mavlink,
     )
 
 
@@ -1075,6 +1098,41 @@ def _parse_safety(data: object, source: str, pan: JointConfig, tilt: JointConfig
         min_voltage_v=min_v,
         max_voltage_v=max_v,
         reboot_on_alert=reboot,
+    )
+
+
+# --------------------------------------------------------------------------- [mavlink]
+
+_CONNECTION_PREFIXES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:", "/", "COM")
+
+
+def _parse_mavlink(data: object, source: str) -> MavlinkConfig:
+    table = _Table(data, ("mavlink",), source, _MAVLINK_KEYS, what="the MAVLink gimbal endpoint")
+    expect = "a pymavlink connection string (udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT or a serial device)"
+    connection = table.string("connection", default=MavlinkConfig.connection, expect=expect)
+    if not connection.startswith(_CONNECTION_PREFIXES):
+        raise table.fail("connection", f"expected {expect}, got {connection!r}")
+    systems: tuple[int, ...] = ()
+    if table.has("allowed_systems"):
+        what = "an array of MAVLink system ids (integers from 1 to 255)"
+        value = table.data["allowed_systems"]
+        if not isinstance(value, list) or not all(
+            isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 255 for v in value
+        ):
+            raise table.fail("allowed_systems", f"expected {what}, got {describe_value(value)}")
+        systems = tuple(value)
+    key_file = table.string("signing_key_file", expect="a file name") if table.has("signing_key_file") else None
+    if key_file is not None and not key_file.strip():
+        raise table.fail("signing_key_file", "expected a file name, got an empty string")
+    return MavlinkConfig(
+        connection=connection,
+        system_id=table.integer(_MAV_SYSTEM_ID),
+        component_id=table.integer(_MAV_COMPONENT_ID),
+        gimbal_device_id=table.integer(_MAV_DEVICE_ID),
+        status_rate_hz=table.number(_MAV_STATUS_RATE_HZ),
+        allowed_systems=systems,
+        signing_key_file=key_file,
+        control_timeout_s=table.number(_MAV_CONTROL_TIMEOUT_S),
     )
 
 
