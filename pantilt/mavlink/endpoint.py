@@ -36,9 +36,9 @@ from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any, ClassVar
 
+import pantilt.mavlink.frames as frames
 from pantilt.clock import ManualClock
 from pantilt.errors import InputError, PantiltError
-from pantilt.mavlink import frames
 from pantilt.mavlink.earth import (
     VEHICLE_TIMEOUT_S,
     VehicleAttitude,
