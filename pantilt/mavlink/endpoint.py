@@ -84,6 +84,10 @@ MAX_MESSAGES_PER_POLL = 200
 _STATUS_FLAG_MASK = 0x7F
 
 Source = tuple[int, int]
+#: A periodic message this close (s) before its instant counts as due (clock times are sums of periods).
+_SLACK_S = 1e-9
+#: A retracted rig this close (rad) to the park pose, at rest, is parked: torque may be released.
+_PARKED_RAD = math.radians(0.5)
 
 
 class _Refused(Exception):
@@ -130,7 +134,8 @@ class GimbalEndpoint:
         self._clock = rig.clock
         self._boot = 0.0
         self._heard: dict[Source, float] = {}
-        self._next: dict[str, float] = {}
+        self._next: dict[str, float] = {}  # when each periodic message is due next (clock s)
+        self._origin: dict[str, float] = {}  # the instant its schedule counts periods from
         self._periods = {
             "heartbeat": HEARTBEAT_PERIOD_S,
             "manager_status": MANAGER_STATUS_PERIOD_S,
@@ -147,6 +152,7 @@ class GimbalEndpoint:
         self._retract_release = False  # release torque once the park pose is reached (safety.on_exit)
         self._torque_off = False
         self._retracted = False
+        self._park = (0.0, 0.0)  # the park pose's joints (rad), once retracted
         self._signing_key = _signing_key(settings, rig.config.source)
 
     # ------------------------------------------------------------------ life cycle
@@ -191,6 +197,7 @@ class GimbalEndpoint:
         now = self._clock.now()
         self._boot = now
         self._next = dict.fromkeys(self._periods, now)
+        self._origin = dict.fromkeys(self._periods, now)
         self._service(now)
         if not isinstance(self._clock, ManualClock):
             self.rig.loop.start()
@@ -311,11 +318,13 @@ class GimbalEndpoint:
             due = self._next[name]
             if name == "manager_status" and self._status_dirty:
                 due = now
-            if period <= 0.0 or now < due:
+            if period <= 0.0 or now < due - _SLACK_S:
                 continue
             self._send_periodic(name, now)
-            base = self._next[name]
-            self._next[name] = base + period if base + period > now else now + period
+            # The next one a whole number of periods from the schedule's origin: no drift, and no burst to
+            # catch up after a stall (a slow host, a manual clock stepped far).
+            origin = self._origin[name]
+            self._next[name] = origin + (math.floor((now - origin) / period + 1e-6) + 1) * period
 
     def _send_periodic(self, name: str, now: float) -> None:
         if name == "heartbeat":
@@ -651,7 +660,7 @@ class GimbalEndpoint:
             self._periods[name] = interval * 1e-6
         else:
             raise _Refused("message interval out of range")
-        self._next[name] = now
+        self._next[name] = self._origin[name] = now
 
     # ------------------------------------------------------------------ setpoints
 
@@ -706,7 +715,9 @@ class GimbalEndpoint:
             if self._retracted:
                 return True  # a stream of retract setpoints: once is enough (and keeps a released rig released)
             park = self.rig.config.control.park.pose
+            solution = park.solve(self.rig.geometry, current=self.rig.goal)
             self._set(lambda: self.rig.set_target(park), flags=RETRACT, source=source)
+            self._park = (float(solution.pan), float(solution.tilt))
             self._retract_release = self.rig.config.safety.on_exit == "release"
             self._retracted = True
             return True
@@ -816,8 +827,13 @@ class GimbalEndpoint:
         self._command_rates = None  # not renewed: the deadman brings the rig to rest
 
     def _check_retract(self) -> None:
-        if not self._retract_release or not self.rig.loop.arrived:
+        if not self._retract_release:
             return
+        state = self.rig.loop.latest_state()
+        if state is None or state.moving or max(abs(state.pan - self._park[0]), abs(state.tilt - self._park[1])) > (
+            _PARKED_RAD
+        ):
+            return  # not there yet
         self._retract_release = False
         try:
             self.rig.loop.hold()
