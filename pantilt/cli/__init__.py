@@ -18,7 +18,7 @@ from pantilt import __version__
 from pantilt.errors import InputError, PantiltError
 
 # Subcommand modules, in the order --help lists them. A module missing here is simply not offered.
-SUBCOMMANDS = ("rig", "jog", "solve", "scan", "emulate", "sim", "play", "tour")
+SUBCOMMANDS = ("rig", "jog", "solve", "scan", "emulate", "sim", "play", "tour", "mavlink")
 
 
 class UsageError(InputError):
