@@ -560,9 +560,9 @@ class GimbalEndpoint:
         except _Refused as refused:
             self._ack(msg, source, refused.result)
             raise
-        except PantiltError as exc:
+        except Exception as exc:  # the rig refused (a fault), or the message was malformed: answer, count
             self._ack(msg, source, "MAV_RESULT_FAILED")
-            raise _Refused(f"refused by the rig: {type(exc).__name__}") from None
+            raise _Refused(f"failed: {type(exc).__name__}") from None
         self._ack(msg, source, "MAV_RESULT_ACCEPTED")
         self.stats.applied[f"command {msg.command}"] += 1
         if after is not None:
@@ -576,7 +576,8 @@ class GimbalEndpoint:
 
     def _cmd_pitchyaw(self, msg: Any, source: Source, now: float, is_int: bool) -> None:
         pitch, yaw, pitch_rate, yaw_rate = (float(v) for v in (msg.param1, msg.param2, msg.param3, msg.param4))
-        flags = int(msg.param5) if math.isfinite(msg.param5) else 0
+        flags_param = msg.x if is_int else msg.param5  # COMMAND_INT carries params 5..7 as x, y, z
+        flags = int(flags_param) if math.isfinite(flags_param) else 0
         device = msg.z if is_int else msg.param7
         self._check_device(device)
         self._check_control(source)
