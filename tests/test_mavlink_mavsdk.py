@@ -86,8 +86,12 @@ def test_mavsdk_drives_the_gimbal(setup: tuple[Any, PanTiltController, GimbalEnd
     gid = item.gimbal_id
 
     gimbal.take_control(gid, ControlMode.PRIMARY)
-    status = gimbal.get_control_status(gid)
-    assert status.control_mode == ControlMode.PRIMARY
+
+    def in_control() -> Any:
+        status = gimbal.get_control_status(gid)  # MAVSDK's view, from GIMBAL_MANAGER_STATUS
+        return status if status.control_mode == ControlMode.PRIMARY else None
+
+    status = eventually("MAVSDK in primary control", in_control)
     assert endpoint.control[0] == (status.sysid_primary_control, status.compid_primary_control)
 
     # Once: MAVLink yaw right +30° is pan −30°; pitch −20° is tilt −20°.
@@ -133,7 +137,7 @@ def test_mavsdk_drives_the_gimbal(setup: tuple[Any, PanTiltController, GimbalEnd
     eventually("the rig looks at the ROI", lambda: near(rig, -azimuth, elevation, 0.2))
 
     gimbal.release_control(gid)
-    assert gimbal.get_control_status(gid).control_mode == ControlMode.NONE
+    eventually("control released", lambda: gimbal.get_control_status(gid).control_mode == ControlMode.NONE)
     assert endpoint.control == (None, None)
     # Nothing MAVSDK sent was refused for control or failed (it may ask for messages a gimbal does not provide).
     assert [r for r in endpoint.stats.ignored if "control" in r or "failed" in r or "range" in r] == []
