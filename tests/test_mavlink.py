@@ -15,7 +15,7 @@ import pytest
 
 pytest.importorskip("pymavlink")
 
-from _backends import make_bus
+from _backends import BACKENDS, make_bus
 from scipy.spatial.transform import Rotation
 
 from pantilt.config import RigConfig, default_config, parse_config
@@ -202,8 +202,9 @@ def test_information_on_request(make: Any) -> None:
 # --------------------------------------------------------------------------- in: angles, rates, control
 
 
-def test_set_angles_once_by_command_puts_the_rig_there_and_the_status_says_so(make: Any) -> None:
-    endpoint, rig, peer = make()
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_set_angles_once_by_command_puts_the_rig_there_and_the_status_says_so(make: Any, backend: str) -> None:
+    endpoint, rig, peer = make(backend=backend)
     peer.take_control()
     peer.command(mav.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, -20.0, 30.0, NAN, NAN, 0, 0, 0)
     endpoint.run_for(2.0)
@@ -329,7 +330,7 @@ def test_malformed_and_out_of_range_inputs_are_refused_and_counted(make: Any) ->
     assert ignored["rate beyond the max speed"] == 1
     assert ignored["unknown gimbal device id"] == 2
     assert ignored["manual control beyond -1..1"] == 1
-    assert ignored["unsupported command 31337"] == 1
+    assert ignored["unsupported command"] == 1
     assert ignored["not for this component"] == 1
     assert peer.acks(mav.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW) == [mav.MAV_RESULT_DENIED] * 2
     assert peer.acks(31337) == [mav.MAV_RESULT_UNSUPPORTED]
@@ -461,6 +462,21 @@ def test_earth_frame_lock_while_an_ardupilot_vehicle_yaws(make: Any) -> None:
     assert autopilot.of("GIMBAL_MANAGER_STATUS")[-1].flags & mav.GIMBAL_MANAGER_FLAGS_YAW_IN_EARTH_FRAME
 
 
+def test_attitude_quaternion_serves_when_no_gimbal_state_comes(make: Any) -> None:
+    """An autopilot that streams only ATTITUDE_QUATERNION (body rates): the earth-frame yaw is held by it too."""
+    endpoint, rig, autopilot = make()
+    ap = autopilot.mav
+    ap.srcSystem, ap.srcComponent = 1, 1
+    earth = mav.GIMBAL_MANAGER_FLAGS_YAW_LOCK | mav.GIMBAL_MANAGER_FLAGS_YAW_IN_EARTH_FRAME
+    for _ in range(50):
+        w, x, y, z = vehicle_q(40.0)
+        ap.attitude_quaternion_send(0, w, x, y, z, 0.0, 0.0, 0.0)
+        ap.gimbal_manager_set_attitude_send(1, 154, earth, 0, vehicle_q(10.0), NAN, NAN, NAN)
+        endpoint.run_for(0.04)
+    assert endpoint.stats.applied["ATTITUDE_QUATERNION"] == 50
+    assert joints_deg(rig)[0] == pytest.approx(30.0, abs=0.2)  # north-east-ish 10°, the vehicle at 40°: 30° left
+
+
 def test_ardupilot_vehicle_frame_setpoint_has_no_lock_flags(make: Any) -> None:
     endpoint, rig, autopilot = make()
     ap = autopilot.mav
@@ -578,3 +594,64 @@ def test_counts_by_type() -> None:
     assert "ignored 2 (not in control 2)" in stats.summary()
     assert stats.as_dict()["received"] == {"HEARTBEAT": 3}
     assert Counter(stats.dropped) == Counter()
+
+
+# --------------------------------------------------------------------------- robustness
+
+
+def test_garbage_never_raises_and_never_puts_a_goal_outside_the_limits(make: Any) -> None:
+    """Three hundred messages with random fields — NaN, infinities, huge and negative values, random flags and ids,
+    random bytes — from a client in control: nothing raises out of the endpoint, every Goal Position written is
+    within the joint limits, and the endpoint still answers afterwards."""
+    import random
+
+    config = rig_config({"pan.min_deg": -120.0, "pan.max_deg": 120.0, "tilt.min_deg": -45.0, "tilt.max_deg": 60.0})
+    endpoint, rig, peer = make(config)
+    peer.take_control()
+    rng = random.Random(15)
+    specials = [NAN, math.inf, -math.inf, 0.0, -0.0, 1e30, -1e30, 1.0, -1.0, 3.0]
+
+    def value() -> float:
+        return rng.choice(specials) if rng.random() < 0.5 else rng.uniform(-400.0, 400.0)
+
+    def flags() -> int:
+        return rng.choice([0, 1, 2, 4, 8, 16, 32, 64, 16 | 64, 12 | 16, rng.randrange(0, 1 << 16)])
+
+    send = peer.mav
+    for k in range(300):
+        choice = k % 7
+        if rng.random() < 0.5:
+            q = [value() for _ in range(4)]
+        else:  # a unit quaternion far beyond the limits
+            q = list(frames.euler_frd(0, rng.uniform(-4, 4), rng.uniform(-4, 4)).as_wxyz())
+        if choice == 0:
+            send.gimbal_manager_set_attitude_send(1, 154, flags(), rng.choice([0, 1, 2]), q, value(), value(), value())
+        elif choice == 1:
+            send.gimbal_manager_set_pitchyaw_send(1, 154, flags(), 0, value(), value(), value(), value())
+        elif choice == 2:
+            send.gimbal_manager_set_manual_control_send(1, 154, flags(), 0, value(), value(), value(), value())
+        elif choice == 3:
+            send.gimbal_device_set_attitude_send(1, 154, flags(), q, value(), value(), value())
+        elif choice == 4:
+            command = rng.choice([1000, 1001, 195, 197, 511, 512, rng.randrange(0, 65536)])
+            send.command_long_send(1, 154, command, 0, *(value() for _ in range(7)))
+        elif choice == 5:
+            delay = rng.randrange(0, 1 << 32)
+            send.autopilot_state_for_gimbal_device_send(1, 154, 0, q, delay, 0, 0, 0, 0, value(), 0, 0, value())
+        else:
+            peer.conn.write(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 60))))
+        endpoint.run_for(0.01)
+        if k % 50 == 49:  # keep control (a random CONFIGURE may have released it)
+            peer.take_control()
+    endpoint.run_for(1.0)
+    for servo_id, joint in ((1, config.pan.joint()), (2, config.tilt.joint())):
+        written = [joint.to_radians(v) for v in rig.bus.written_values(servo_id, "Goal Position")]  # type: ignore[union-attr]
+        low, high = joint.limits
+        assert written and all(low - 1e-9 <= a <= high + 1e-9 for a in written)
+    assert not [reason for reason in endpoint.stats.ignored if reason.startswith("failed")]  # no handler broke
+    assert len(endpoint.stats.ignored) < 25 and len(endpoint.stats.received) < 12  # the counts' keys: a small set
+    assert sum(endpoint.stats.ignored.values()) > 50  # much of it refused, and counted
+    peer.inbox.clear()
+    peer.command(mav.MAV_CMD_REQUEST_MESSAGE, 280)
+    endpoint.poll()
+    assert len(peer.of("GIMBAL_MANAGER_INFORMATION")) == 1

@@ -149,6 +149,7 @@ class GimbalEndpoint:
         self._clamped = (False, False)
         self._roll_residual = 0.0
         self._vehicle: VehicleAttitude | None = None
+        self._gimbal_state_at = -math.inf  # when the last AUTOPILOT_STATE_FOR_GIMBAL_DEVICE came (clock s)
         site = rig.geometry.site
         self._fixed = fixed_attitude(Quaternion.from_matrix(site.rotation) if site is not None else None)
         self._command_rates: tuple[float, float, Source] | None = None  # rates a command set, renewed here
@@ -451,8 +452,9 @@ class GimbalEndpoint:
         source = (msg.get_srcSystem(), msg.get_srcComponent())
         if source == (self.system_id, self.component_id):
             return  # our own message, echoed by a link that hears itself
-        self.stats.received[kind] += 1
         handler = self._handlers.get(kind)
+        # Counted by name for the messages it knows; the rest together (the counts' keys stay a small set).
+        self.stats.received[kind if handler is not None else "other"] += 1
         if handler is None:
             return
         now = self._clock.now()
@@ -530,6 +532,7 @@ class GimbalEndpoint:
         rate_z = msg.angular_velocity_z if math.isfinite(msg.angular_velocity_z) else 0.0
         delay = msg.q_estimated_delay_us * 1e-6 if 0 <= msg.q_estimated_delay_us < 1_000_000 else 0.0
         self._vehicle = VehicleAttitude(q, (0.0, 0.0, rate_z), now - delay)
+        self._gimbal_state_at = now
         self.stats.applied[msg.get_type()] += 1
 
     def _on_attitude_quaternion(self, msg: Any, source: Source, now: float) -> None:
@@ -537,10 +540,8 @@ class GimbalEndpoint:
             raise _Refused("system not allowed")
         if source[1] != self._m.MAV_COMP_ID_AUTOPILOT1:
             raise _Refused("attitude not from an autopilot")
-        last = self._vehicle
-        if last is not None and last.rates[:2] == (0.0, 0.0) and now - last.time < VEHICLE_TIMEOUT_S:
-            # AUTOPILOT_STATE_FOR_GIMBAL_DEVICE is streaming: it is the one meant for a gimbal
-            return
+        if now - self._gimbal_state_at < VEHICLE_TIMEOUT_S:
+            return  # AUTOPILOT_STATE_FOR_GIMBAL_DEVICE is streaming: it is the one meant for a gimbal
         q = _unit((msg.q1, msg.q2, msg.q3, msg.q4))
         body = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
         if q is None or not all(math.isfinite(v) for v in body):
@@ -557,7 +558,8 @@ class GimbalEndpoint:
             if msg.target_component == 0:
                 raise _Refused("broadcast command not for a gimbal")
             self._ack(msg, source, "MAV_RESULT_UNSUPPORTED")
-            raise _Refused(f"unsupported command {msg.command}")
+            log.debug("unsupported command %d from %d/%d", msg.command, *source)
+            raise _Refused("unsupported command")
         try:
             after = handler(self, msg, source, now, is_int)
         except _Refused as refused:
@@ -617,7 +619,7 @@ class GimbalEndpoint:
             lat, lon, height = msg.x * 1e-7, msg.y * 1e-7, float(msg.z)
             altitude = _ROI_FRAMES.get(msg.frame)
             if altitude is None:
-                raise _Refused(f"ROI frame {msg.frame} not supported", "MAV_RESULT_UNSUPPORTED")
+                raise _Refused("ROI frame not supported", "MAV_RESULT_UNSUPPORTED")
         else:
             lat, lon, height = float(msg.param5), float(msg.param6), float(msg.param7)
             altitude = "msl"  # COMMAND_LONG has no frame: the global frame, above mean sea level
@@ -645,7 +647,8 @@ class GimbalEndpoint:
         }
         send = senders.get(wanted)
         if send is None:
-            raise _Refused(f"message {wanted} not provided", "MAV_RESULT_UNSUPPORTED")
+            log.debug("REQUEST_MESSAGE %d: not provided", wanted)
+            raise _Refused("message not provided", "MAV_RESULT_UNSUPPORTED")
         return lambda: send(now)  # after the ACK
 
     def _cmd_message_interval(self, msg: Any, source: Source, now: float, is_int: bool) -> None:
@@ -653,7 +656,8 @@ class GimbalEndpoint:
         names = {DEVICE_ATTITUDE_STATUS: "attitude_status", MANAGER_STATUS: "manager_status"}
         name = names.get(wanted)
         if name is None:
-            raise _Refused(f"no interval for message {wanted}", "MAV_RESULT_UNSUPPORTED")
+            log.debug("SET_MESSAGE_INTERVAL %d: not provided", wanted)
+            raise _Refused("no interval for that message", "MAV_RESULT_UNSUPPORTED")
         interval = float(msg.param2)
         if interval == -1.0:
             self._periods[name] = 0.0
