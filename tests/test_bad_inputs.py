@@ -57,7 +57,7 @@ from pantilt.protocol import Framer, Instruction, InstructionPacket
 from pantilt.quaternion import Quaternion
 from pantilt.sim.network import SimNetwork, build_network
 from pantilt.sim.servo import SimServo
-from pantilt.targets import GeoTarget, OrientationTarget, parse_target_line
+from pantilt.targets import GeoTarget, OrientationTarget, PointTarget, parse_target_line
 
 REPO = Path(__file__).resolve().parent.parent
 SIM_TOML = (REPO / "pantilt" / "data" / "sim.toml").read_text(encoding="utf-8")
@@ -329,6 +329,37 @@ CASES: list[Case] = [
          call=lambda c: list(c.rig().track([{"quat": [math.nan, 0, 0, 0]}])), allowed_writes=TRACK_PROFILE),
     Case("api-controller-track-unknown-object", InputError, r"cannot track a bytes",
          call=lambda c: list(c.rig().track([b"\x00"])), allowed_writes=TRACK_PROFILE),
+    # ---------------------------------------------------------------- the live loop (issue 12)
+    Case("api-loop-rates-1e9", InputError, r"pan_rate 5\.72958e\+10°/s is beyond pan\.max_speed_dps \(120°/s\)",
+         call=lambda c: c.rig().set_rates(1e9, 0.0)),
+    Case("api-loop-rates-nan", InputError, r"pan_rate must be a finite number of rad/s, got nan",
+         call=lambda c: c.rig().set_rates(math.nan, 0.0)),
+    Case("api-loop-rates-minus-inf", InputError, r"tilt_rate must be a finite number of rad/s, got -inf",
+         call=lambda c: c.rig().set_rates(0.0, -math.inf)),
+    Case("api-loop-joints-nan", InputError, r"pan must be a finite number of radians, got nan",
+         call=lambda c: c.rig().set_joints(math.nan, 0.0)),
+    Case("api-loop-target-a-word", InputError, r"cannot aim at a str: give a Quaternion",
+         call=lambda c: c.rig().set_target("north")),
+    Case("api-loop-target-at-the-optical-centre", InputError, r"optical centre",
+         call=lambda c: c.rig().set_target(PointTarget(tuple(c.rig().geometry.optical_centre(0.0, 0.0))))),
+    Case("api-loop-path-not-callable", WrongType, r"set_path takes a function of the clock time",
+         call=lambda c: c.rig().set_path(3)),  # type: ignore[arg-type]
+    Case("api-loop-path-returns-a-word", InputError, r"cannot follow a str",
+         call=lambda c: c.rig().set_path(lambda t: "north")),
+    Case("api-loop-pose-at-nan", InputError, r"t must be a finite number of seconds, got nan",
+         call=lambda c: c.rig().pose_at(math.nan)),
+    Case("api-loop-pose-before-any-state", InputError, r"no pose history yet",
+         call=lambda c: c.rig().pose_at(0.0)),
+    Case("api-loop-run-for-negative", InputError, r"seconds must be >= 0, got -1",
+         call=lambda c: c.rig().run_for(-1.0)),
+    Case("api-loop-duration-too-short", InputError, r"a move of 0\.01 s is shorter than .* the shortest is",
+         call=lambda c: c.rig().aim(Quaternion.from_euler(3.0, 0.5, 0.0), duration=0.01)),
+    Case("api-loop-duration-zero", InputError, r"duration must be > 0 s and at most 32\.737 s",
+         call=lambda c: c.rig().nudge(0.1, 0.0, duration=0.0)),
+    Case("api-loop-duration-nan", InputError, r"duration must be a finite number of seconds > 0, got nan",
+         call=lambda c: c.rig().aim(Quaternion.from_euler(1.0, 0.5, 0.0), duration=math.nan)),
+    Case("api-loop-observer-not-callable", InputError, r"an observer is a callable taking one Cycle",
+         call=lambda c: c.rig().loop.add_observer("print")),  # type: ignore[arg-type]
     Case("api-mismatched-model-at-connect", ServoMismatch, r"config says tilt is a xm430_w350.*xl430_w250",
          call=lambda c: PanTiltController(default_config(), bus=c.mock_bus(("xm430-w350", "xl430-w250"))).connect()),
     Case("api-firmware-too-old-at-connect", ServoMismatch, r"firmware is v30",
@@ -389,6 +420,25 @@ CASES: list[Case] = [
          call=config_load(NARROW + "\n[presets.down]\ngeo = [51.486799, -0.001472, -908.1]\n")),
     Case("config-landmark-without-joints", ConfigError, r"landmarks\.gate\.pan_deg: missing",
          call=config_load(SIM_TOML + "\n[landmarks.gate]\ngeo = [51.48, 0.0, 40.0]\n")),
+    # ---------------------------------------------------------------- tours (issue 12)
+    Case("config-tour-unknown-preset", ConfigError,
+         r"tours\.night\.steps\[0\]\.preset: unknown preset 'doorr'; expected one of: home, left, right, up",
+         call=config_load(SIM_TOML + '\n[tours.night]\nsteps = [{ preset = "doorr" }]\n')),
+    Case("config-tour-zero-dwell-forever", ConfigError,
+         r'tours\.night\.repeat: expected a count of rounds: "forever" with every step\'s dwell_s 0 would never rest',
+         call=config_load(SIM_TOML + '\n[tours.night]\nsteps = [{ preset = "home", dwell_s = 0 },'
+                          ' { preset = "left" }]\nrepeat = "forever"\n')),
+    Case("config-tour-nan-dwell", ConfigError, r"tours\.night\.steps\[0\]\.dwell_s: .* got nan",
+         call=config_load(SIM_TOML + '\n[tours.night]\nsteps = [{ preset = "home", dwell_s = nan }]\n')),
+    Case("config-tour-no-steps", ConfigError, r"tours\.night\.steps: .* 1 to 1000 steps, got 0",
+         call=config_load(SIM_TOML + "\n[tours.night]\nsteps = []\n")),
+    Case("config-tour-step-beyond-the-limits", ConfigError,
+         r"tours\.night\.steps\[0\]\.tilt_deg: expected a joint angle in degrees within tilt\.min_deg\.\.max_deg",
+         call=config_load(SIM_TOML + "\n[tours.night]\nsteps = [{ pan_deg = 10, tilt_deg = 100 }]\n")),
+    Case("config-tour-zero-speed", ConfigError, r"tours\.night\.steps\[0\]\.speed: .* greater than 0",
+         call=config_load(SIM_TOML + '\n[tours.night]\nsteps = [{ preset = "home", speed = 0 }]\n')),
+    Case("config-tour-repeat-zero", ConfigError, r"tours\.night\.repeat: expected a count of rounds from 1",
+         call=config_load(SIM_TOML + '\n[tours.night]\nsteps = [{ preset = "home" }]\nrepeat = 0\n')),
     Case("config-missing-table", ConfigError, r"missing table \[tilt\]",
          call=config_load(SIM_TOML.split("[tilt]")[0] + "[mount]\n")),
     # ---------------------------------------------------------------- the stream parser
@@ -458,6 +508,26 @@ CASES: list[Case] = [
          stdin='{"pan_deg": 10, "tilt_deg": 0}\n{"dir": [0, 0, 0]}\n'),
     Case("cli-sim-unknown-preset", 2, r'no preset "nope"', argv=argv("sim", "-", "--fast"),
          stdin='{"preset": "nope"}\n'),
+    # ---------------------------------------------------------------- jog, scripts and tours (issue 12)
+    Case("cli-jog-rate-1e9", 2, r"pan\.max_speed_dps", argv=argv("jog", "--pan-rate", "1e9", "--for", "1")),
+    Case("cli-jog-rate-nan", 2, r"finite", argv=argv("jog", "--pan-rate", "nan", "--for", "1")),
+    Case("cli-jog-rate-minus-inf", 2, r"finite", argv=argv("jog", "--tilt-rate=-inf", "--for", "1")),
+    Case("cli-jog-for-negative", 2, r"--for", argv=argv("jog", "--pan-rate", "10", "--for", "-1")),
+    Case("cli-nudge-nan", 2, r"finite|not a number", argv=argv("nudge", "--pan", "nan")),
+    Case("cli-play-keyframes-too-fast", 2, r"lines 2-3 \(t_s 0 to 0\.5\): the path needs pan at 270\.0°/s",
+         argv=argv("play", "-"),
+         stdin='{"pan_deg": 90, "tilt_deg": 0}\n{"pan_deg": 0, "tilt_deg": 0, "t_s": 0}\n'
+               '{"pan_deg": 90, "tilt_deg": 0, "t_s": 0.5}\n'),
+    Case("cli-play-move-too-slow-to-time", 2, r"line 1: the move needs 833\.5 s or more, longer than the servo prof",
+         argv=argv("play", "-"), stdin='{"pan_deg": 10, "tilt_deg": 0, "speed": 0.0001}\n'),
+    Case("cli-play-zero-speed", 2, r"line 1: speed must be a scale of the max speed within 0 < speed <= 1, got 0",
+         argv=argv("play", "-"), stdin='{"pan_deg": 10, "tilt_deg": 0, "speed": 0}\n'),
+    Case("cli-play-keyframe-times-not-increasing", 2, r"line 2: t_s 0 is not after 0 \(line 1\)",
+         argv=argv("play", "-"),
+         stdin='{"pan_deg": 10, "tilt_deg": 0, "t_s": 0}\n{"pan_deg": 20, "tilt_deg": 0, "t_s": 0}\n'),
+    Case("cli-tour-unknown", 2, r"tours: unknown tour 'night'; expected one of: patrol", argv=argv("tour", "night")),
+    Case("cli-tour-unknown-preset-in-config", 2, r"tours\.night\.steps\[0\]\.preset: unknown preset 'doorr'",
+         argv=with_config(["tour", "night"], SIM_TOML + '\n[tours.night]\nsteps = [{ preset = "doorr" }]\n')),
     Case("cli-track-huge-integer", 1, r'"line": 1, "error": "line 1: .*dir', argv=argv("track", "--json"),
          stdin='{"dir": [1' + "0" * 400 + ", 0, 0]}\n", out="stdout"),
     Case("cli-look-at-geo-latitude", 2, r"--geo latitude 95° is beyond ±90°",

@@ -163,8 +163,8 @@ def _check_duration(duration: float) -> float:
         raise InputError(f"duration must be a finite number of seconds > 0, got {duration!r}")
     if not 0.0 < duration <= MAX_PROFILE_MS / 1000.0:
         raise InputError(
-            f"duration must be within 0 .. {MAX_PROFILE_MS / 1000:.3f} s (the servo profile's longest), "
-            f"got {duration:g}"
+            f"duration must be > 0 s and at most {MAX_PROFILE_MS / 1000:.3f} s (the servo profile's longest), "
+            f"got {duration:g}: leave it out for the fastest move the limits allow"
         )
     return float(duration)
 
