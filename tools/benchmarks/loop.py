@@ -8,16 +8,16 @@ Delay Time 0; bytes readable only after their transmission time), in real time: 
   slow tracker or a ground station would) against a plain ``aim`` to it (one planned move): the time from the first
   command until both axes are within 0.2° of it, the stream's from the loop's pose history, the aim's from polling
   ``state()``. Target: the stream within 10 % of the aim.
-- **set_rates at 10 °/s** for 5 s (renewed every 0.1 s, as a joystick would): the pan position's slope over the
-  last 4 s, and Present Velocity read back (its unit is 0.229 rev/min = 1.374 °/s, so it can say 7 × 1.374 = 9.62
-  or 8 × 1.374 = 10.99 °/s, never 10: the slope is the figure, the register's mean is shown beside). Target:
-  within 2 %. Then the rates stop being renewed: the time until Present Velocity reads 0, against
-  ``control.setpoint_timeout_s`` plus the deceleration time (10 °/s ÷ max_accel).
+- **set_rates at 10 °/s** for 5 s (3 s with --quick), renewed every 0.1 s as a joystick would: the pan
+  position's slope over the last 4 s (2 s), and Present Velocity read back (its unit is 0.229 rev/min = 1.374 °/s,
+  so it can say 7 × 1.374 = 9.62 or 8 × 1.374 = 10.99 °/s, never 10: the slope is the figure, the register's mean
+  is shown beside). Target: within 2 %. Then the rates stop being renewed: the time until Present Velocity reads
+  0, against ``control.setpoint_timeout_s`` plus the deceleration time (10 °/s ÷ max_accel).
 - **Setpoint → goal packet**: ``set_target`` from another thread while the loop's thread runs at ``rate_hz``, to
   the end of the first cycle that followed it, as the loop's public observer hook tells (perf_counter at the
-  call, and in the observer: after that cycle's Goal Position Sync Write and its state read). A periodic loop takes a setpoint at its next cycle: the latency is bounded by the period, so it is
-  shown at 50 Hz and 500 Hz; the event-driven path (``track()``, a target written the moment it is
-  taken) is in [controller] beside the bare SDK loop.
+  call, and in the observer: after that cycle's Goal Position Sync Write and its state read). A periodic loop
+  takes a setpoint at its next cycle, so it is shown at 50 Hz and 500 Hz; the event-driven path (``track()``, a
+  target written the moment it is taken) is in [controller] beside the bare SDK loop.
 - **The loop's rate with health every cycle**: the thread at ``rate_hz`` = 1000 (above what the wire carries with
   a state read), following a moving target: cycles per second over the run. Target: ≥ 500 Hz.
 - **aim with duration 2 s**: Moving Status of both servos polled after the move's Sync Write; each axis' arrival
@@ -94,6 +94,9 @@ def _stream_time(rig: Any) -> float:
         while clock.now() - t0 < 4.0:
             yield target
             time.sleep(0.5)
+            state = rig.loop.latest_state()
+            if state is not None and _within(state.pan, state.tilt):
+                return  # arrived: the rest of the stream would only hold
 
     for _ in rig.track(every_half_second(), finish=False):
         pass
@@ -105,7 +108,7 @@ def _stream_time(rig: Any) -> float:
 
 def _stream_rows(quick: bool) -> list[Row]:
     rig = _rig()
-    repeats = 3 if quick else 7
+    repeats = 1 if quick else 7
     aims, streams = [], []
     try:
         for _ in range(repeats):  # interleaved: a load change hits both alike
@@ -136,7 +139,7 @@ def _rates_rows(quick: bool) -> list[Row]:
     samples: list[tuple[float, float, float]] = []
     try:
         _home(rig)
-        end = clock.now() + 5.0
+        end = clock.now() + (3.0 if quick else 5.0)
         last_set = clock.now()
         while clock.now() < end:
             rig.set_rates(rate, 0.0)
@@ -170,7 +173,7 @@ def _rates_rows(quick: bool) -> list[Row]:
     return [
         Row(
             SECTION,
-            "set_rates 10 °/s: position slope over 4 s",
+            f"set_rates 10 °/s: position slope over {t_b - t_a:.0f} s",
             fixed(math.degrees(slope)),
             unit="°/s",
             note=f"{math.degrees(slope):.3f} °/s, {error:+.2%}; target within 2 %: "
@@ -200,7 +203,7 @@ def _latency(rate_hz: float, count: int) -> tuple[list[float], str]:
         targets = [(0.0, 0.0), (20.0, 5.0)]
         rig.set_joints(0.0, 0.0)
         for k in range(count):
-            rig.run_for(0.6)  # at rest on the last target
+            rig.run_for(0.35)  # at rest on the last target
             pan, tilt = targets[(k + 1) % 2]
             time.sleep(rig.loop.period * (k % 10) / 10)  # the call at every phase of the period
             before = len(cycles)
@@ -220,7 +223,7 @@ def _latency(rate_hz: float, count: int) -> tuple[list[float], str]:
 
 def _latency_rows(quick: bool) -> list[Row]:
     rows = []
-    count = 20 if quick else 60
+    count = 10 if quick else 60
     for rate_hz in (50.0, 500.0):
         lat, period = _latency(rate_hz, count)
         p99 = percentile(lat, 99)
@@ -275,7 +278,7 @@ def _timed_move_rows(quick: bool) -> list[Row]:
     rig = _rig()
     bus = rig.bus
     ids = (rig.config.pan.id, rig.config.tilt.id)
-    repeats = 3 if quick else 7
+    repeats = 2 if quick else 7
     late: dict[str, list[float]] = {"pan": [], "tilt": []}
     period = rig.loop.period
     try:
