@@ -400,6 +400,22 @@ def test_a_late_refusal_of_another_instruction_is_not_taken_for_the_answer(
         assert len(toy.received) - sent == 2
 
 
+def test_a_late_crc_complaint_of_another_instruction_is_asked_again_even_without_retries(toy: ToyServos) -> None:
+    # The soak saw it: a Write corrupted on the way got a CRC complaint that came late, and a recover's read with no
+    # retries left took it for its own answer. A late CRC complaint is the same question of whose answer it is.
+    with DynamixelBus("toy://", baudrate=1_000_000, latency_ms=0, retries=0) as bus:
+        bus.attach(1, "xm430-w350")
+        toy.regs[1][132:136] = (2048).to_bytes(4, "little")
+        assert bus.read(1, "Present Position") == 2048
+        toy.crc_complaints, toy.hold = 1, 1
+        with pytest.raises(Timeout):
+            bus.write(1, "Goal Position", 100)  # complained about, and the complaint is late
+        assert toy.held
+        sent = len(toy.received)
+        assert bus.read(1, "Present Position") == 2048  # retries=0, yet asked once more
+        assert len(toy.received) - sent == 2
+
+
 def test_a_refusal_long_after_a_timeout_is_believed_at_once(
     toy: ToyServos, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -761,11 +761,12 @@ class Bus(abc.ABC):
                     self._retries,
                 )
                 continue
-            # A servo that saw a corrupt instruction (CRC/checksum error) is a transient wire fault too.
-            crc_from = self._crc_complaint(result, servo_id)
-            stale_from = self._stale_refusal(result, servo_id) if crc_from is None and self._late_until else None
             # A refusal that may be a late status is asked once more whatever the retries: it is no failure of
-            # the wire, only a question of whose answer it is.
+            # the wire, only a question of whose answer it is. That includes a CRC complaint: the late status may
+            # be the servo's complaint about an earlier, corrupted instruction.
+            stale_from = self._stale_refusal(result, servo_id) if self._late_until else None
+            # A servo that saw a corrupt instruction (CRC/checksum error) is a transient wire fault too.
+            crc_from = self._crc_complaint(result, servo_id) if stale_from is None else None
             final = stale_from is None and (crc_from is None or attempt >= self._retries)
             if observed:
                 self._observe(instruction, call, args, start, attempt, final, result, None)
