@@ -501,7 +501,8 @@ class _Ledger:
         r = self.r
         r.attempts += 1
         for servo_id, text in a.misread:
-            if ("stale", servo_id, "retry") in a.reports:
+            # Asked again, as a refusal just after a late status (or a CRC complaint, which it may also be).
+            if ("stale", servo_id, "retry") in a.reports or ("crc", servo_id, "retry") in a.reports:
                 r.stale_refusals_asked_again += 1  # the bus did not take it: it asked again
                 continue
             r.stale_misreads += 1

@@ -766,7 +766,7 @@ class Bus(abc.ABC):
             # be the servo's complaint about an earlier, corrupted instruction.
             stale_from = self._stale_refusal(result, servo_id) if self._late_until else None
             # A servo that saw a corrupt instruction (CRC/checksum error) is a transient wire fault too.
-            crc_from = self._crc_complaint(result, servo_id) if stale_from is None else None
+            crc_from = self._crc_complaint(result, servo_id)
             final = stale_from is None and (crc_from is None or attempt >= self._retries)
             if observed:
                 self._observe(instruction, call, args, start, attempt, final, result, None)
@@ -779,7 +779,9 @@ class Bus(abc.ABC):
                 del self._late_until[stale_from]
                 if observed:
                     now = self._clock_now()
-                    self._notify(Retry(instruction, stale_from, "stale", attempt, self._retries, now, "refusal"))
+                    # What the servo said: a CRC complaint is reported as one (it may be this instruction's own).
+                    why: RetryKind = "crc" if crc_from == stale_from else "stale"
+                    self._notify(Retry(instruction, stale_from, why, attempt, self._retries, now, "refusal"))
                 logger.warning(
                     "%s, servo %d, %s: a refusal just after a late status of this servo (it may be that status, "
                     "of an earlier instruction); retry %d of %d",
