@@ -737,7 +737,31 @@ def test_driver_decodes_any_status_error_byte_into_the_error_tree(protocol: int)
 # =========================================================================== the config loader
 
 
-CONFIG_TEXTS = [(REPO / "pantilt" / "data" / "sim.toml").read_text(encoding="utf-8")] + [
+_SIM_TEXT = (REPO / "pantilt" / "data" / "sim.toml").read_text(encoding="utf-8")
+# The built-in rig with the round's other tables filled in (landmarks; a geo preset; a random tour), so that their
+# lines get mutated too.
+_SIM_WITH_EVERYTHING = _SIM_TEXT + """
+[landmarks.mast]
+geo = [51.4869, -0.0015, 120.0]
+pan_deg = 12.5
+tilt_deg = 3.0
+
+[landmarks.chimney]
+geo = [51.478, 0.01, 30.0]
+altitude = "msl"
+pan_deg = -80.0
+tilt_deg = 1.0
+
+[presets.tower]
+geo = [51.4869, -0.0015, 120.0]
+
+[tours.night]
+steps = [{ preset = "tower", dwell_s = 2.0 }, { pan_deg = 30, tilt_deg = 0, dwell_s = 1.0, speed = 0.5 }]
+repeat = "forever"
+order = "random"
+seed = 3
+"""
+CONFIG_TEXTS = [_SIM_TEXT, _SIM_WITH_EVERYTHING] + [
     p.read_text(encoding="utf-8") for p in sorted(CONFIG_DIR.glob("*.toml"))
 ]
 
@@ -745,7 +769,9 @@ toml_literals = st.sampled_from(
     ["1", "0", "-1", "1.5", "nan", "inf", "-inf", "true", "false", '"x"', '""', "[]", "[1, 2, 3]", "[nan, 0, 0]",
      "{}", "{ a = 1 }", "1979-05-27", "07:32:00", "1979-05-27T07:32:00Z", "1" + "0" * 30, "0x10", "1e400",
      '"dxlsim://?ids=1,1"', '"/dev/nope"', '"nope://x"', '"xm430-w350"', '"ax-12a"', '"xl320"', "4096", "57600",
-     "[1.0, 0.0, 0.0, 0.0]", "[0, 0, 0, 0]", "[2, 0, 0, 0]", "=", "[", '"'],
+     "[1.0, 0.0, 0.0, 0.0]", "[0, 0, 0, 0]", "[2, 0, 0, 0]", "=", "[", '"',
+     '"forever"', '"random"', '"msl"', '"relative"', "[91, 0, 0]", "[0, 181, 0]", "[0.0, 0.0]",
+     '[{ preset = "nope" }]', '[{ preset = "home", dwell_s = 0 }]', "[{}]", '[{ pan_deg = 1e9, tilt_deg = 0 }]'],
 )
 
 
@@ -777,7 +803,8 @@ def mutated_toml(draw: st.DrawFn) -> str:
             lines[i], lines[j] = lines[j], lines[i]
         elif kind == "table":
             lines.insert(i, draw(st.sampled_from(["[pan]", "[bogus]", "[presets.x]", "[presets]", "[[pan]]",
-                                                  "[control.park]", "[safety]"])))
+                                                  "[control.park]", "[safety]", "[site]", "[landmarks.x]",
+                                                  "[landmarks]", "[tours.x]", "[tours]", "[[tours.x.steps]]"])))
         if not lines:
             lines = [""]
     return "\n".join(lines)
@@ -907,7 +934,7 @@ json_values = st.recursive(
 )
 target_keys = st.sampled_from(
     ["quat", "quat_xyzw", "ypr_deg", "dir", "point", "pan_deg", "tilt_deg", "pan_rad", "tilt_rad", "current_deg",
-     "preset", "t_s", "Quat", "x"]
+     "preset", "t_s", "Quat", "x", "geo", "altitude"]
 )
 
 
@@ -916,7 +943,7 @@ def target_objects(draw: st.DrawFn) -> dict[str, Any]:
     obj: dict[str, Any] = {}
     for key in draw(st.lists(target_keys, min_size=0, max_size=3, unique=True)):
         if draw(st.booleans()):
-            size = {"quat": 4, "quat_xyzw": 4, "current_deg": 2}.get(key, 3)
+            size = {"quat": 4, "quat_xyzw": 4, "current_deg": 2}.get(key, 3)  # geo: [lat, lon, h]
             obj[key] = draw(st.lists(json_numbers, min_size=size - 1, max_size=size + 1))
         else:
             obj[key] = draw(json_values)
@@ -931,6 +958,9 @@ VALID_LINES = [
     '{"point": [2, -1, 0.5]}',
     '{"pan_deg": 45, "tilt_deg": 10}',
     '{"pan_rad": 0.5, "tilt_rad": -0.1, "current_deg": [10, 0]}',
+    '{"geo": [51.4869, -0.0015, 120.0]}',
+    '{"geo": [51.478, 0.01, 30.0], "altitude": "msl"}',
+    '{"geo": [51.4778, -0.0010, 5.0], "altitude": "relative"}',
 ]
 
 
@@ -954,6 +984,7 @@ GEOMETRIES = [
         pan_limits=(-1.2, 0.8), tilt_limits=(-0.4, 1.0), camera_offset=(0.03, 0.01, 0.02),
         mount=Quaternion.from_euler(0.3, 0.2, 0.1), position=(0.5, -0.2, 1.0),
     ),
+    default_config().geometry(),  # the built-in rig: its [site] gives places on the globe a meaning
     PanTiltGeometry(pan_limits=(-4 * math.pi, 4 * math.pi), tilt_limits=(-math.pi, math.pi),
                     mount=Quaternion.from_axis_angle((1, 0, 0), math.pi)),
 ]
