@@ -38,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchmarks._timing import Row
 
 # The report's order, following the data's flow; sections not named here come after, alphabetically.
-ORDER = ("quaternion", "kinematics", "emulator", "bus", "controller", "loop", "cli")
+ORDER = ("quaternion", "kinematics", "geo", "emulator", "bus", "controller", "loop", "cli")
 
 
 def _fmt_time(seconds: float) -> str:
