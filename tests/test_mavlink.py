@@ -460,6 +460,12 @@ def test_earth_frame_lock_while_an_ardupilot_vehicle_yaws(make: Any) -> None:
     assert endpoint.stats.applied["GIMBAL_DEVICE_SET_ATTITUDE"] == 30
     assert max(errors) < 1.0
     assert autopilot.of("GIMBAL_MANAGER_STATUS")[-1].flags & mav.GIMBAL_MANAGER_FLAGS_YAW_IN_EARTH_FRAME
+    # The autopilot falls silent: the rig holds the last prediction, it does not swing to another frame.
+    endpoint.run_for(1.0)
+    held = joints_deg(rig)
+    endpoint.run_for(2.0)
+    assert joints_deg(rig) == pytest.approx(held, abs=0.05)
+    assert held[0] == pytest.approx(yaw - 0.02 * 30.0 + 30.0 * 0.25, abs=0.3)  # the last yaw, 0.25 s ahead
 
 
 def test_attitude_quaternion_serves_when_no_gimbal_state_comes(make: Any) -> None:
@@ -583,6 +589,12 @@ def test_the_endpoint_needs_starting_and_stops_cleanly(make: Any) -> None:
         GimbalEndpoint(rig, gimbal_device_id=9)
     rig.close()
     peer.close()
+
+
+def test_nothing_listens_beyond_loopback_by_default(make: Any) -> None:
+    endpoint, _rig, _peer = make()
+    address = endpoint.local_address
+    assert address is not None and address[0] == "127.0.0.1"  # not 0.0.0.0, which a first send would bind
 
 
 def test_counts_by_type() -> None:

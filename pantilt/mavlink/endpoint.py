@@ -27,8 +27,10 @@ runs the loop's cycles and the endpoint's work in turn, and :meth:`GimbalEndpoin
 
 from __future__ import annotations
 
+import ipaddress
 import logging
 import math
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -149,6 +151,7 @@ class GimbalEndpoint:
         self._clamped = (False, False)
         self._roll_residual = 0.0
         self._vehicle: VehicleAttitude | None = None
+        self._path: Callable[[float], object] | None = None  # the earth-lock path last given to the loop
         self._gimbal_state_at = -math.inf  # when the last AUTOPILOT_STATE_FOR_GIMBAL_DEVICE came (clock s)
         site = rig.geometry.site
         self._fixed = fixed_attitude(Quaternion.from_matrix(site.rotation) if site is not None else None)
@@ -195,6 +198,7 @@ class GimbalEndpoint:
                 f"cannot open the MAVLink connection {self.connection_string!r}: {exc} (a pymavlink connection "
                 "string: udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT or a serial device)"
             ) from None
+        _bind_loopback(conn, self.connection_string)
         if self._signing_key is not None:
             conn.setup_signing(self._signing_key, sign_outgoing=True, allow_unsigned_callback=None)
         self._conn = conn
@@ -219,11 +223,16 @@ class GimbalEndpoint:
             thread.join()
         if self._conn is None:
             return
-        if self.rig.loop.setpoint.kind == "rates":
-            try:
+        setpoint = self.rig.loop.setpoint
+        try:
+            if setpoint.kind == "rates":
                 self.rig.set_rates(0.0, 0.0)
-            except PantiltError as exc:
-                log.warning("stopping the rates: %s", exc)
+            elif setpoint.kind == "path" and setpoint.path is self._path:
+                state = self.rig.loop.latest_state()  # an earth lock with nobody to feed it: hold where it is
+                if state is not None:
+                    self.rig.set_joints(state.pan, state.tilt)
+        except PantiltError as exc:
+            log.warning("stopping the endpoint's setpoint: %s", exc)
         conn, self._conn = self._conn, None
         try:
             conn.close()
@@ -298,6 +307,17 @@ class GimbalEndpoint:
     def roll_residual(self) -> float:
         """The roll (rad) of the last attitude setpoint that two axes cannot do (0 for a pure pointing)."""
         return self._roll_residual
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        """The (host, port) the connection's socket is bound to (UDP and TCP; None for a serial port, or before
+        :meth:`start`)."""
+        port = getattr(self._conn, "port", None)
+        try:
+            host, number = port.getsockname()[:2]  # type: ignore[union-attr]
+        except (AttributeError, OSError):
+            return None
+        return str(host), int(number)
 
     @property
     def vehicle(self) -> VehicleAttitude | None:
@@ -764,12 +784,14 @@ class GimbalEndpoint:
             return joints
 
         self._set(lambda: rig.set_path(pointing), flags=flags, source=source)
+        self._path = pointing
 
     def _vehicle_at(self, t: float) -> Quaternion | None:
+        """The vehicle's attitude at ``t``, predicted (at most MAX_PREDICT_S ahead of the last one: a stream that
+        stopped leaves the rig holding that, not swinging to another frame), or None when no vehicle was ever
+        heard (a fixed mount)."""
         vehicle = self._vehicle
-        if vehicle is None or t - vehicle.time > VEHICLE_TIMEOUT_S:
-            return None
-        return vehicle.at(t)
+        return None if vehicle is None else vehicle.at(t)
 
     def _note_solution(self, solution: Any) -> None:
         clamped = bool(solution.clamped)
@@ -877,6 +899,20 @@ class GimbalEndpoint:
 #: DO_SET_ROI_LOCATION's altitude frames (COMMAND_INT): MAV_FRAME_GLOBAL(_INT) above mean sea level,
 #: MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT) above home (the site, as MAVSDK and QGC send it).
 _ROI_FRAMES = {0: "msl", 5: "msl", 3: "relative", 6: "relative"}
+
+
+def _bind_loopback(conn: Any, connection: str) -> None:
+    """A ``udpout`` socket sending to this host listens on loopback only: unbound, the first send would bind it to
+    every interface (0.0.0.0), and anyone on the network could reach the port it got."""
+    if not connection.startswith("udpout:"):
+        return
+    host = connection[len("udpout:") :].rsplit(":", 1)[0]
+    try:
+        loopback = ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        return
+    if loopback:
+        conn.port.bind(("127.0.0.1", 0))
 
 
 def _unit(values: Any) -> Quaternion | None:

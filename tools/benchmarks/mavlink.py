@@ -34,25 +34,11 @@ from typing import Any
 
 import pantilt  # noqa: F401  (registers dxlsim://)
 from benchmarks._timing import Row, fixed, percentile, stat_of
+from benchmarks.loop import _rig  # the built-in rig on the emulator with wire timing at 1 Mbps, connected
 
 SECTION = "mavlink"
-BAUD = 1_000_000
 DEG = math.pi / 180.0
 NAN = math.nan
-
-
-def _rig(**control: Any) -> Any:
-    """The built-in rig on the emulator with wire timing at 1 Mbps, connected (real time)."""
-    from pantilt.config import default_config, parse_config
-    from pantilt.controller import PanTiltController
-
-    data = default_config().to_data()
-    data["bus"].update(port=f"dxlsim://?ids=1,2&model=xm430-w350&baud={BAUD}&firmware=46&timing=wire", baud=BAUD)
-    data["bus"]["return_delay_us"] = 0
-    data["control"].update(control)
-    rig = PanTiltController(parse_config(data, source="<bench>"))
-    rig.connect()
-    return rig
 
 
 @contextmanager
