@@ -108,6 +108,7 @@ ALLOWED: dict[str, tuple[str, ...]] = {
     "pantilt.scenario": (
         "pantilt.errors",
         "pantilt._validate",
+        "pantilt.quaternion",  # a scripted vehicle's attitude
         "pantilt.targets",
         "pantilt.controller",
         "pantilt.config",

@@ -53,12 +53,15 @@ script: JSON lines, one step each; blank lines and lines starting with # are ski
   A section that needs more than the axes' max speed or acceleration, or swings past a limit, is
   refused before anything moves, naming its lines. Presets and park are moves only.
     "label": "TEXT"                 names the step in the progress lines
+  On a move with a hold_s, the rig can ride a vehicle meanwhile (a world-frame target held while the base turns,
+  as a MAVLink autopilot's earth-frame lock does; the trace's phase is "vehicle"):
+    "vehicle": {"ypr_deg": [Y, P, R], "rates_dps": [dY, dP, dR]}   the base's attitude and how fast it changes
   A bad line (malformed JSON, NaN, wrong counts, a zero vector or quaternion, an unknown key or preset,
   t_s not increasing) stops the command with its line number, exit status 2, before anything moves.
 """
 
 TRACE_HELP = """\
-trace columns: time_s, line, phase (move, hold, track), target, goal_pan_deg, goal_tilt_deg, pan_deg,
+trace columns: time_s, line, phase (move, hold, track, vehicle), target, goal_pan_deg, goal_tilt_deg, pan_deg,
 tilt_deg, pointing_error_deg, moving. CSV for FILE.csv, JSON lines for FILE.jsonl or FILE.json.
 --plot needs matplotlib: pip install 'pantilt[plot]'.
 --on-arrive CMD runs CMD through the shell after each move has arrived (settled), before its hold, with

@@ -408,6 +408,12 @@ class ControlLoop:
         )
 
     @property
+    def lag_s(self) -> float:
+        """About how far (seconds) the servos trail the goals the loop writes: the tracking profile's horizon, two
+        intervals between goals. A path that follows a moving frame (a vehicle's attitude) aims that far ahead."""
+        return 2.0 * self._interval
+
+    @property
     def last_goal(self) -> tuple[float, tuple[float, float]] | None:
         """When the last goal went out (clock seconds) and what it was (pan, tilt in rad); None while holding
         (a planned move or a stop has the servos) or before any. A cycle whose state read failed after its goal

@@ -338,6 +338,20 @@ class PanTiltGeometry:
             f"tilt_axis_offset={self._tilt_axis_offset!r}{site})"
         )
 
+    def with_mount(self, mount: Quaternion) -> PanTiltGeometry:
+        """This rig with another mount (``q_world_base``), everything else the same: a rig on a vehicle, whose
+        base turns with it."""
+        plo, phi, tlo, thi = self._limits
+        return PanTiltGeometry(
+            pan_limits=(plo, phi),
+            tilt_limits=(tlo, thi),
+            mount=mount,
+            camera_offset=self._camera_offset,
+            position=self._position,
+            tilt_axis_offset=self._tilt_axis_offset,
+            site=self._site,
+        )
+
     def within_limits(self, pan: float, tilt: float) -> bool:
         """True when ``(pan, tilt)`` (radians) is within the limits (``LIMIT_TOLERANCE`` of slack)."""
         plo, phi, tlo, thi = self._reachable

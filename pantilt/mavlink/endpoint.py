@@ -90,9 +90,6 @@ Source = tuple[int, int]
 _SLACK_S = 1e-9
 #: A retracted rig this close (rad) to the park pose, at rest, is parked: torque may be released.
 _PARKED_RAD = math.radians(0.5)
-#: The servos trail the loop's goals by about this many control periods (the tracking profile's horizon): the
-#: earth-frame lock aims for the vehicle's attitude that much ahead.
-SERVO_LAG_PERIODS = 2.0
 
 
 class _Refused(Exception):
@@ -765,12 +762,10 @@ class GimbalEndpoint:
             self._set(lambda: rig.set_target(target), flags=flags, source=source)
             return
         cache: dict[str, Any] = {}
-        lead = SERVO_LAG_PERIODS * rig.loop.period
 
         def pointing(t: float) -> JointsTarget:
-            # Where the vehicle will be when the servos get there: they trail their goals by the tracking
-            # profile's horizon, about two control periods.
-            vehicle = self._vehicle_at(t + lead)
+            # Where the vehicle will be when the servos get there: they trail the loop's goals (lag_s).
+            vehicle = self._vehicle_at(t + rig.loop.lag_s)
             if vehicle is None and "fixed" in cache:
                 return cache["fixed"]  # type: ignore[no-any-return]
             attitude = vehicle if vehicle is not None else self._fixed

@@ -29,6 +29,7 @@ from pantilt.targets import DirectionTarget, JointsTarget, PresetTarget, SolvedT
 
 if TYPE_CHECKING:
     from pantilt.controller import MoveResult, PanTiltController, RigState
+    from pantilt.kinematics import PanTiltGeometry
     from pantilt.scenario.paths import PathSample
 
 __all__ = ["ARRIVAL_TOLERANCE_DEG", "PROGRESS_EVERY_S", "Arrival", "Runner", "Sample", "Summary"]
@@ -37,6 +38,8 @@ __all__ = ["ARRIVAL_TOLERANCE_DEG", "PROGRESS_EVERY_S", "Arrival", "Runner", "Sa
 PROGRESS_EVERY_S = 10.0
 #: The controller's wait() tolerance, in degrees: a move has arrived within it.
 ARRIVAL_TOLERANCE_DEG = 0.5
+#: On a vehicle, the pointing error counts from this long (s) after the rig first came within the tolerance.
+SETTLE_S = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -150,7 +153,9 @@ class Runner:
                 first = (part.section if isinstance(part, PlannedSection) else part).steps[0]
             if first.label:
                 self.say(first.label)
-            if isinstance(part, Move):
+            if isinstance(part, Move) and part.step.vehicle is not None:
+                self.ride(part.step)
+            elif isinstance(part, Move):
                 self.move(part.step, arrive=True)
             else:
                 self.track(part)
@@ -168,9 +173,13 @@ class Runner:
 
     # -- recording
 
-    def record(self, state: RigState, line: int, phase: str, target: Target) -> float:
-        """One sample of ``state`` against ``target``; returns the pointing error in degrees."""
-        error = math.degrees(target.pointing_error(self.geometry, state.pan, state.tilt))
+    def record(
+        self, state: RigState, line: int, phase: str, target: Target, geometry: PanTiltGeometry | None = None
+    ) -> float:
+        """One sample of ``state`` against ``target`` (on ``geometry``, the rig's own by default: a vehicle step
+        gives the base where the vehicle has it); returns the pointing error in degrees."""
+        on = geometry if geometry is not None else self.geometry
+        error = math.degrees(target.pointing_error(on, state.pan, state.tilt))
         speeds = self.summary.max_speed
         for axis, servo in state.servos.items():
             speed = abs(math.degrees(servo.velocity))
@@ -280,6 +289,56 @@ class Runner:
             summary.long_way_round += 1
         else:
             summary.forced_long_way += 1
+
+    # -- riding a vehicle
+
+    def ride(self, step: Step) -> None:
+        """A vehicle step: for ``hold_s`` seconds the base turns with the vehicle and the rig holds the step's
+        world-frame target, solved every control cycle on the geometry the vehicle carries (the live loop's
+        path, aimed :attr:`~pantilt.controller.loop.ControlLoop.lag_s` ahead); sampled once a period against
+        that geometry. Its errors count as tracking errors from :data:`SETTLE_S` after the rig first came within
+        the arrival tolerance. It runs no ``on_arrive`` (nothing settles on a moving base), and ends holding the
+        joints where it is."""
+        vehicle = step.vehicle
+        assert vehicle is not None
+        start = self.now()
+        current = self.start_pose()
+
+        def pointing(t: float) -> JointsTarget:
+            nonlocal current
+            # Where the vehicle will have the base when the servos get there: they trail the goals (lag_s).
+            ahead = t + self.rig.loop.lag_s - start
+            solution = step.target.solve(vehicle.geometry(self.geometry, ahead), current=current)
+            current = (float(solution.pan), float(solution.tilt))
+            return JointsTarget(*current)
+
+        self.rig.set_path(pointing)
+        summary = self.summary
+        summary.moves += 1
+        locked_at: float | None = None
+        worst = 0.0
+        end = start + step.hold_s
+        while self.now() < end - 1e-9:
+            state = self.rig.run_for(min(self.period, end - self.now())) or self.rig.state()
+            carried = vehicle.geometry(self.geometry, state.time_s - start)
+            error = self.record(state, step.line, "vehicle", step.target, carried)
+            if locked_at is None and error <= ARRIVAL_TOLERANCE_DEG:
+                locked_at = state.time_s
+            if locked_at is not None and state.time_s >= locked_at + SETTLE_S:  # past the arrival's overshoot
+                worst = max(worst, error)
+                if error > summary.max_tracking_error:
+                    summary.max_tracking_error = error
+                    summary.tracking_error_line = step.line
+        self.rig.set_joints(self.last.pan, self.last.tilt)  # the vehicle's script ends: hold there
+        lock_note = (
+            f"max pointing error {worst:.3f}° once locked"
+            if locked_at is not None
+            else f"never within {ARRIVAL_TOLERANCE_DEG:g}° (a vehicle turning faster than the axes?)"
+        )
+        self.say(
+            f"  {self.unit} {step.line:>3}  {step.target.describe():<34} held {step.hold_s:g} s on "
+            f"{vehicle.describe()}: {lock_note}"
+        )
 
     # -- tracking
 

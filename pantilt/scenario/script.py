@@ -10,7 +10,11 @@ form of :mod:`pantilt.targets` (and ``{"preset": NAME}`` / ``{"park": true}``), 
   line), along a joint-space path planned through them (:mod:`pantilt.scenario.paths`: a clamped cubic spline,
   or with ``"path": "great_circle"`` on a keyframe the boresight's great circle from it to the next). Presets and
   park are moves only;
-- ``"label": "TEXT"``: names the step in the progress lines.
+- ``"label": "TEXT"``: names the step in the progress lines;
+- ``"vehicle": {"ypr_deg": [Y, P, R], "rates_dps": [dY, dP, dR]}`` on a move with a ``hold_s``: the rig rides a
+  vehicle for that long — its base's attitude in the world starts at those Euler angles (degrees, the
+  convention of ``ypr_deg``) and they change at those rates (°/s) — and holds the step's world-frame target
+  meanwhile, solved anew every control cycle (the earth-frame lock a MAVLink autopilot asks for, scripted).
 
 Every line is checked, every target solved once with continuity and every section's path checked against the
 axes' limits before anything moves (:func:`plan`): a bad line is an InputError ``line N: ...``, a section the
@@ -28,8 +32,9 @@ from typing import TYPE_CHECKING, Any
 
 from pantilt._validate import describe, real
 from pantilt.errors import InputError
+from pantilt.quaternion import Quaternion
 from pantilt.scenario.paths import PATHS, AxisLimits, PathKind, SectionPath, minimum_jerk
-from pantilt.targets import FORM_KEYS, NAMED_KEYS, PresetTarget, Target, parse_target
+from pantilt.targets import FORM_KEYS, NAMED_KEYS, JointsTarget, PresetTarget, Target, parse_target
 
 if TYPE_CHECKING:
     from pantilt.config import RigConfig
@@ -44,6 +49,7 @@ __all__ = [
     "Script",
     "Section",
     "Step",
+    "Vehicle",
     "demo_script",
     "parse_script",
     "plan",
@@ -52,18 +58,45 @@ __all__ = [
 ]
 
 #: The keys of a script line besides the target's own.
-SCRIPT_KEYS = ("hold_s", "t_s", "label", "path", "speed")
+SCRIPT_KEYS = ("hold_s", "t_s", "label", "path", "speed", "vehicle")
 MAX_HOLD_S = 3600.0
+#: A vehicle's Euler angle rates (°/s) beyond this are a typo (radians given, or a spin no rig follows).
+MAX_VEHICLE_RATE_DPS = 720.0
 #: The latest ``t_s`` a tracked line may have (a day): beyond that a script is a typo, not a plan.
 MAX_T_S = 86400.0
 MAX_LABEL = 80
 
 
 @dataclass(frozen=True, slots=True)
+class Vehicle:
+    """A vehicle the rig rides during a step: its base's attitude in the world, as intrinsic Z-Y′-X″ Euler angles
+    (``ypr_deg``, the convention of a target's ``ypr_deg``), changing at ``rates_dps`` (°/s each) from the step's
+    start. Degrees, as the script gives them."""
+
+    ypr_deg: tuple[float, float, float]
+    rates_dps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def attitude(self, t: float) -> Quaternion:
+        """The vehicle's attitude ``t`` seconds into the step (a unit quaternion, world ← vehicle)."""
+        yaw, pitch, roll = (math.radians(a + r * t) for a, r in zip(self.ypr_deg, self.rates_dps, strict=True))
+        return Quaternion.from_euler(yaw, pitch, roll)
+
+    def geometry(self, rig: PanTiltGeometry, t: float) -> PanTiltGeometry:
+        """The rig's geometry ``t`` seconds into the step: its mount carried by the vehicle."""
+        return rig.with_mount(self.attitude(t) * rig.mount)
+
+    def describe(self) -> str:
+        yaw, pitch, roll = self.ypr_deg
+        turning = ", ".join(f"{r:g}" for r in self.rates_dps)
+        return f"a vehicle at ({yaw:g}°, {pitch:g}°, {roll:g}°) turning ({turning}) °/s"
+
+
+@dataclass(frozen=True, slots=True)
 class Step:
     """One script line: its number, its target, ``t_s`` (a keyframe) or ``hold_s`` (a move: seconds to dwell
     after arriving), a label; ``path``: how a keyframe goes on to the next one (``"joint"`` or
-    ``"great_circle"``); ``speed``: a move's scale of the max speed and acceleration (0 < speed ≤ 1)."""
+    ``"great_circle"``); ``speed``: a move's scale of the max speed and acceleration (0 < speed ≤ 1);
+    ``vehicle``: the vehicle the rig rides during a move's hold (None: a fixed base)."""
 
     line: int
     target: Target
@@ -72,6 +105,7 @@ class Step:
     label: str | None = None
     path: PathKind = "joint"
     speed: float = 1.0
+    vehicle: Vehicle | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -177,6 +211,7 @@ def _parse_step(number: int, text: str, config: RigConfig) -> Step:
         if t_s is None:
             raise ValueError("path applies to a keyframe (a line with t_s): how the rig goes on to the next one")
         path = "great_circle" if data["path"] == "great_circle" else "joint"
+    vehicle = _parse_vehicle(data["vehicle"], t_s, hold_s) if "vehicle" in data else None
     form = {k: v for k, v in data.items() if k not in SCRIPT_KEYS}
     if not form:
         raise ValueError("no target: give one of quat, ypr_deg, dir, point, pan_deg + tilt_deg, preset or park")
@@ -188,7 +223,32 @@ def _parse_step(number: int, text: str, config: RigConfig) -> Step:
     if isinstance(target, PresetTarget) and t_s is not None:
         which = "park" if target.park else "preset"
         raise ValueError(f"{which} is a move: it cannot be part of a tracked section (t_s)")
-    return Step(number, target, t_s, hold_s, label, path, speed)
+    if vehicle is not None and isinstance(target, PresetTarget | JointsTarget):
+        raise ValueError(
+            "a vehicle step holds a pointing in the world while the base turns: give quat, ypr_deg, dir, point or "
+            "geo (joint angles and presets are the base's own)"
+        )
+    return Step(number, target, t_s, hold_s, label, path, speed, vehicle)
+
+
+def _parse_vehicle(value: Any, t_s: float | None, hold_s: float) -> Vehicle:
+    """``{"ypr_deg": [Y, P, R], "rates_dps": [dY, dP, dR]}`` (rates optional) on a move with a hold."""
+    if t_s is not None or hold_s <= 0.0:
+        raise ValueError("vehicle applies to a move with a hold_s: how long the rig rides the vehicle")
+    if not isinstance(value, dict) or "ypr_deg" not in value or set(value) - {"ypr_deg", "rates_dps"}:
+        raise ValueError('vehicle must be {"ypr_deg": [yaw, pitch, roll], "rates_dps": [yaw, pitch, roll]}')
+
+    def triple(key: str, bound: float) -> tuple[float, float, float]:
+        items = value[key]
+        if not isinstance(items, list) or len(items) != 3:
+            raise ValueError(f"vehicle.{key} must be 3 numbers, got {_shown(items)}")
+        numbers = tuple(_finite_number(v, f"vehicle.{key}") for v in items)
+        if any(abs(n) > bound for n in numbers):
+            raise ValueError(f"vehicle.{key} must be within ±{bound:g}, got {_shown(items)}")
+        return numbers[0], numbers[1], numbers[2]
+
+    rates = triple("rates_dps", MAX_VEHICLE_RATE_DPS) if "rates_dps" in value else (0.0, 0.0, 0.0)
+    return Vehicle(triple("ypr_deg", 360.0), rates)
 
 
 def _shown(value: Any) -> str:
@@ -267,8 +327,10 @@ def _solved(
         steps = [part.step] if isinstance(part, Move) else part.steps
         solutions = []
         for step in steps:
+            # A vehicle step is checked where it starts: its base as the vehicle carries it then.
+            on = step.vehicle.geometry(geometry, 0.0) if step.vehicle is not None else geometry
             try:  # not strict: a target beyond the limits gets the nearest pointing (clamped, and reported)
-                solution = step.target.solve(geometry, current=current)
+                solution = step.target.solve(on, current=current)
             except ValueError as exc:  # InputError, or the kinematics' own refusal
                 raise InputError(f"line {step.line}: {exc}") from None
             solutions.append(solution)
