@@ -368,6 +368,30 @@ def test_roi_location_points_at_the_place(make: Any) -> None:
     assert rig.loop.setpoint.kind == "target"
 
 
+def test_roi_altitude_frames(make: Any) -> None:
+    """Above mean sea level (GLOBAL, and COMMAND_LONG's implied frame) is 45.9 m of geoid below the ellipsoid
+    height; relative (and terrain, flat ground at the site) is above the site; a local frame is refused."""
+    endpoint, rig, peer = make()
+    site = rig.config.site
+    assert site is not None
+    peer.take_control()
+    lat, lon = site.lat_deg + 0.002, site.lon_deg
+    for frame, up in ((mav.MAV_FRAME_GLOBAL_INT, 146.0), (mav.MAV_FRAME_GLOBAL_TERRAIN_ALT, 100.0)):
+        peer.mav.command_int_send(
+            1, 154, frame, mav.MAV_CMD_DO_SET_ROI_LOCATION, 0, 0, 0, 0, 0, 0, round(lat * 1e7), round(lon * 1e7), up
+        )
+        endpoint.run_for(1.5)
+        # Both are 100 m above the site (altitude_msl_m 46): 222 m north, elevation atan(100 / 222.4).
+        assert joints_deg(rig)[1] == pytest.approx(math.degrees(math.atan2(100.0, 222.4)), abs=0.2)
+    peer.command(mav.MAV_CMD_DO_SET_ROI_LOCATION, 0, 0, 0, 0, lat, lon, 46.0)  # COMMAND_LONG: MSL, level
+    endpoint.run_for(1.5)
+    assert joints_deg(rig)[1] == pytest.approx(0.0, abs=0.2)
+    local = mav.MAV_FRAME_LOCAL_NED
+    peer.mav.command_int_send(1, 154, local, mav.MAV_CMD_DO_SET_ROI_LOCATION, 0, 0, 0, 0, 0, 0, 1, 1, 1)
+    endpoint.poll()
+    assert peer.acks(mav.MAV_CMD_DO_SET_ROI_LOCATION) == [mav.MAV_RESULT_ACCEPTED] * 3 + [mav.MAV_RESULT_UNSUPPORTED]
+
+
 def test_roi_without_a_site_is_denied(make: Any) -> None:
     tree = default_config().to_data()
     del tree["site"]

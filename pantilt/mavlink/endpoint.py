@@ -892,8 +892,9 @@ class GimbalEndpoint:
 
 
 #: DO_SET_ROI_LOCATION's altitude frames (COMMAND_INT): MAV_FRAME_GLOBAL(_INT) above mean sea level,
-#: MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT) above home (the site, as MAVSDK and QGC send it).
-_ROI_FRAMES = {0: "msl", 5: "msl", 3: "relative", 6: "relative"}
+#: MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT) above home (the site: MAVSDK's), MAV_FRAME_GLOBAL_TERRAIN_ALT(_INT) above the
+#: ground there — with no terrain model, the ground is taken to be at the site's height (flat ground: relative).
+_ROI_FRAMES = {0: "msl", 5: "msl", 3: "relative", 6: "relative", 10: "relative", 11: "relative"}
 
 
 def _bind_loopback(conn: Any, connection: str) -> None:
