@@ -15,7 +15,10 @@ from typing import Any
 import pytest
 
 pytest.importorskip("pymavlink")
-mavsdk = pytest.importorskip("mavsdk", reason="MAVSDK (pip install mavsdk==4.1.0) has no wheel for this platform")
+mavsdk = pytest.importorskip(
+    "mavsdk",
+    reason="MAVSDK 4.1.0 is not installed: the test extra installs it where it has a wheel (Linux x86_64, aarch64)",
+)
 
 from _backends import make_bus  # noqa: E402
 from mavsdk.plugins.gimbal import ControlMode, Gimbal, GimbalMode, SendMode  # noqa: E402

@@ -181,6 +181,8 @@ class GimbalEndpoint:
         refused."""
         if self._conn is not None:
             return self
+        if not self.rig.connected:
+            raise PantiltError("the controller is not connected: call connect() before starting the endpoint")
         mavutil = load_mavutil()
         self._mavutil, self._m = mavutil, mavutil.mavlink
         try:
