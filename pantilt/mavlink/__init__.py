@@ -13,8 +13,9 @@ autopilots and MAVSDK: :class:`GimbalEndpoint` runs around a connected
 
 Rooms: :mod:`~pantilt.mavlink.frames` (FRD ↔ FLU, the one place), :mod:`~pantilt.mavlink.protocol` (pymavlink
 loaded with MAVLink 2, flags, arbitration, capability and failure flags, the counts), :mod:`~pantilt.mavlink.earth`
-(the vehicle's attitude and the earth-frame lock), :mod:`~pantilt.mavlink.endpoint` (messages in and out, timers on
-the controller's clock). pymavlink is an optional dependency: ``pip install 'pantilt[mavlink]'``.
+(the vehicle's attitude and the earth-frame lock), :mod:`~pantilt.mavlink.setpoints` (a MAVLink setpoint as a
+controller setpoint), :mod:`~pantilt.mavlink.endpoint` (messages in and out, checks, commands, timers on the
+controller's clock). pymavlink is an optional dependency: ``pip install 'pantilt[mavlink]'``.
 """
 
 from __future__ import annotations

@@ -11,10 +11,11 @@ manager, legacy flags too), the commands DO_GIMBAL_MANAGER_PITCHYAW, _CONFIGURE,
 REQUEST_MESSAGE and SET_MESSAGE_INTERVAL (COMMAND_LONG or COMMAND_INT), AUTOPILOT_STATE_FOR_GIMBAL_DEVICE and
 ATTITUDE_QUATERNION (the vehicle's attitude, for the earth-frame lock), HEARTBEAT (who is alive).
 
-Angles go to the controller's targets (:meth:`~PanTiltController.set_target`, or :meth:`~PanTiltController.set_path`
-for a pointing held in the earth frame while the vehicle turns, :mod:`pantilt.mavlink.earth`); rates to its rate
-setpoints (:meth:`~PanTiltController.set_rates`), so the live loop's deadman stops a client whose stream stopped —
-rates given by a command are renewed here while their sender's heartbeat is heard. The controller clamps every
+This module checks what comes in (addressed here, a known device id, a sender in control, values in range) and
+answers; :mod:`pantilt.mavlink.setpoints` turns what passes into controller setpoints: angles into targets (or a
+path, for a pointing held in the earth frame while the vehicle turns), rates into rate setpoints, so the live loop's
+deadman stops a client whose stream stopped (rates a command gave are renewed while their sender's heartbeat is
+heard). The controller clamps every
 goal into the limits; the attitude status says where the rig is and flags an axis at its limit. Nothing a client
 sends raises out of the endpoint: a malformed or out-of-range message is ignored and counted (:class:`EndpointStats`),
 a refused command gets its MAV_RESULT.
@@ -41,32 +42,25 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import pantilt.mavlink.frames as frames
 from pantilt.clock import ManualClock
 from pantilt.errors import InputError, PantiltError
-from pantilt.mavlink.earth import (
-    VEHICLE_TIMEOUT_S,
-    VehicleAttitude,
-    fixed_attitude,
-    follows_vehicle,
-    world_orientation,
-)
+from pantilt.mavlink.earth import VEHICLE_TIMEOUT_S, VehicleAttitude
 from pantilt.mavlink.protocol import (
     DEVICE_ATTITUDE_STATUS,
     DEVICE_INFORMATION,
     HEARTBEAT,
     MANAGER_INFORMATION,
     MANAGER_STATUS,
-    NEUTRAL,
-    RETRACT,
     YAW_IN_EARTH_FRAME,
     YAW_IN_VEHICLE_FRAME,
-    YAW_LOCK,
     Arbiter,
     EndpointStats,
+    Refused,
+    Source,
     capability_flags,
     failure_flags,
     load_mavutil,
 )
-from pantilt.quaternion import Quaternion
-from pantilt.targets import GeoTarget, JointsTarget, OrientationTarget
+from pantilt.mavlink.setpoints import Setpoints, unit_quaternion
+from pantilt.targets import GeoTarget, JointsTarget
 
 if TYPE_CHECKING:
     from pantilt.config import MavlinkConfig
@@ -78,28 +72,11 @@ log = logging.getLogger("pantilt.mavlink")
 
 HEARTBEAT_PERIOD_S = 1.0
 MANAGER_STATUS_PERIOD_S = 0.2  # 5 Hz, as the service page suggests
-#: |q| further than this from 1 is not an attitude: refused.
-UNIT_TOLERANCE = 0.01
 #: Messages handled per poll at most, so a flood cannot starve the timers.
 MAX_MESSAGES_PER_POLL = 200
-#: The flags a setpoint keeps in the manager status (lock, frame, retract, neutral).
-_STATUS_FLAG_MASK = 0x7F
 
-Source = tuple[int, int]
 #: A periodic message this close (s) before its instant counts as due (clock times are sums of periods).
 _SLACK_S = 1e-9
-#: A retracted rig this close (rad) to the park pose, at rest, is parked: torque may be released.
-_PARKED_RAD = math.radians(0.5)
-
-
-class _Refused(Exception):
-    """A message or command not acted on: ``reason`` is counted, ``result`` is the MAV_RESULT name for a
-    command."""
-
-    def __init__(self, reason: str, result: str = "MAV_RESULT_DENIED") -> None:
-        super().__init__(reason)
-        self.reason = reason
-        self.result = result
 
 
 class GimbalEndpoint:
@@ -144,19 +121,8 @@ class GimbalEndpoint:
             "attitude_status": 1.0 / settings.status_rate_hz,
         }
         self._status_dirty = True
-        self._flags = YAW_IN_VEHICLE_FRAME
-        self._clamped = (False, False)
-        self._roll_residual = 0.0
-        self._vehicle: VehicleAttitude | None = None
-        self._path: Callable[[float], object] | None = None  # the earth-lock path last given to the loop
         self._gimbal_state_at = -math.inf  # when the last AUTOPILOT_STATE_FOR_GIMBAL_DEVICE came (clock s)
-        site = rig.geometry.site
-        self._fixed = fixed_attitude(Quaternion.from_matrix(site.rotation) if site is not None else None)
-        self._command_rates: tuple[float, float, Source] | None = None  # rates a command set, renewed here
-        self._retract_release = False  # release torque once the park pose is reached (safety.on_exit)
-        self._torque_off = False
-        self._retracted = False
-        self._park = (0.0, 0.0)  # the park pose's joints (rad), once retracted
+        self.setpoints = Setpoints(rig, self._heard, settings.control_timeout_s, self._flags_changed)
         self._signing_key = _signing_key(settings, rig.config.source)
 
     # ------------------------------------------------------------------ life cycle
@@ -222,16 +188,7 @@ class GimbalEndpoint:
             thread.join()
         if self._conn is None:
             return
-        setpoint = self.rig.loop.setpoint
-        try:
-            if setpoint.kind == "rates":
-                self.rig.set_rates(0.0, 0.0)
-            elif setpoint.kind == "path" and setpoint.path is self._path:
-                state = self.rig.loop.latest_state()  # an earth lock with nobody to feed it: hold where it is
-                if state is not None:
-                    self.rig.set_joints(state.pan, state.tilt)
-        except PantiltError as exc:
-            log.warning("stopping the endpoint's setpoint: %s", exc)
+        self.setpoints.stop()
         conn, self._conn = self._conn, None
         try:
             conn.close()
@@ -305,7 +262,7 @@ class GimbalEndpoint:
     @property
     def roll_residual(self) -> float:
         """The roll (rad) of the last attitude setpoint that two axes cannot do (0 for a pure pointing)."""
-        return self._roll_residual
+        return self.setpoints.roll_residual
 
     @property
     def local_address(self) -> tuple[str, int] | None:
@@ -321,7 +278,10 @@ class GimbalEndpoint:
     @property
     def vehicle(self) -> VehicleAttitude | None:
         """The vehicle's last attitude heard (None before any)."""
-        return self._vehicle
+        return self.setpoints.vehicle
+
+    def _flags_changed(self) -> None:
+        self._status_dirty = True
 
     def _time_boot_ms(self, now: float) -> int:
         return int(max(now - self._boot, 0.0) * 1000.0) & 0xFFFFFFFF
@@ -333,10 +293,9 @@ class GimbalEndpoint:
             log.info("control lost by %d/%d: no heartbeat for %g s", *source, self.settings.control_timeout_s)
             self.stats.applied["control lost (silent)"] += 1
             self._status_dirty = True
-            if self._command_rates is not None and self._command_rates[2] == source:
-                self._stop_command_rates()
-        self._renew_command_rates(now)
-        self._check_retract()
+        if gone:
+            self.setpoints.drop_rates_of(self.control)
+        self.setpoints.service(now)
         for name, period in self._periods.items():
             due = self._next[name]
             if name == "manager_status" and self._status_dirty:
@@ -376,7 +335,7 @@ class GimbalEndpoint:
         self._send(
             "gimbal_manager_status",
             self._time_boot_ms(now),
-            self._flags,
+            self.setpoints.flags,
             self.device_id,
             primary[0],
             primary[1],
@@ -387,7 +346,7 @@ class GimbalEndpoint:
     def _send_attitude_status(self, now: float) -> None:
         state = self.rig.loop.latest_state()
         m = self._m
-        failures = failure_flags(self.rig, state, now, m, self._clamped)
+        failures = failure_flags(self.rig, state, now, m, self.setpoints.clamped)
         nan = math.nan
         if state is None:
             q = [nan, nan, nan, nan]
@@ -396,7 +355,7 @@ class GimbalEndpoint:
             q = list(frames.flu_to_frd(state.orientation).as_wxyz())
             pan_rate, tilt_rate = state.servos["pan"].velocity, state.servos["tilt"].velocity
             rates = (0.0, tilt_rate, -pan_rate)
-        flags = (self._flags & ~(YAW_IN_EARTH_FRAME | YAW_IN_VEHICLE_FRAME)) | YAW_IN_VEHICLE_FRAME
+        flags = (self.setpoints.flags & ~(YAW_IN_EARTH_FRAME | YAW_IN_VEHICLE_FRAME)) | YAW_IN_VEHICLE_FRAME
         self._send(
             "gimbal_device_attitude_status",
             0,
@@ -479,7 +438,7 @@ class GimbalEndpoint:
         now = self._clock.now()
         try:
             handler(self, msg, source, now)
-        except _Refused as refused:
+        except Refused as refused:
             self.stats.ignored[refused.reason] += 1
         except Exception as exc:  # nothing a client sends may raise out of the loop
             log.warning("%s from %d/%d: %s", kind, *source, exc)
@@ -488,15 +447,15 @@ class GimbalEndpoint:
     def _for_us(self, msg: Any) -> None:
         system, component = msg.target_system, msg.target_component
         if system not in (0, self.system_id) or component not in (0, self.component_id):
-            raise _Refused("not for this component")
+            raise Refused("not for this component")
 
     def _check_device(self, device: float) -> None:
         if not math.isfinite(device) or int(device) not in (0, self.device_id, self.component_id):
-            raise _Refused("unknown gimbal device id")
+            raise Refused("unknown gimbal device id")
 
     def _check_control(self, source: Source) -> None:
         if not self.arbiter.may_drive(source):
-            raise _Refused("not in control" if self.arbiter.is_allowed(source[0]) else "system not allowed")
+            raise Refused("not in control" if self.arbiter.is_allowed(source[0]) else "system not allowed")
 
     def _on_heartbeat(self, msg: Any, source: Source, now: float) -> None:
         self._heard[source] = now
@@ -505,20 +464,20 @@ class GimbalEndpoint:
         self._for_us(msg)
         self._check_device(msg.gimbal_device_id)
         self._check_control(source)
-        self._attitude_setpoint(msg.flags, msg.q, msg.angular_velocity_y, msg.angular_velocity_z, source, now)
+        self.setpoints.attitude(msg.flags, msg.q, msg.angular_velocity_y, msg.angular_velocity_z, source)
         self.stats.applied[msg.get_type()] += 1
 
     def _on_device_set_attitude(self, msg: Any, source: Source, now: float) -> None:
         self._for_us(msg)
         self._check_control(source)
-        self._attitude_setpoint(msg.flags, msg.q, msg.angular_velocity_y, msg.angular_velocity_z, source, now)
+        self.setpoints.attitude(msg.flags, msg.q, msg.angular_velocity_y, msg.angular_velocity_z, source)
         self.stats.applied[msg.get_type()] += 1
 
     def _on_set_pitchyaw(self, msg: Any, source: Source, now: float) -> None:
         self._for_us(msg)
         self._check_device(msg.gimbal_device_id)
         self._check_control(source)
-        self._pitchyaw(msg.flags, msg.pitch, msg.yaw, msg.pitch_rate, msg.yaw_rate, source, now)
+        self.setpoints.pitch_yaw(msg.flags, msg.pitch, msg.yaw, msg.pitch_rate, msg.yaw_rate, source)
         self.stats.applied[msg.get_type()] += 1
 
     def _on_manual_control(self, msg: Any, source: Source, now: float) -> None:
@@ -527,7 +486,7 @@ class GimbalEndpoint:
         self._check_control(source)
         values = (msg.pitch, msg.yaw, msg.pitch_rate, msg.yaw_rate)
         if any(math.isfinite(v) and abs(v) > 1.0 + 1e-6 for v in values):
-            raise _Refused("manual control beyond -1..1")
+            raise Refused("manual control beyond -1..1")
         yaw_min, yaw_max, pitch_min, pitch_max = self._limits()
         pan_axis, tilt_axis = self.rig.config.pan, self.rig.config.tilt
 
@@ -538,55 +497,55 @@ class GimbalEndpoint:
         yaw = scale(msg.yaw, yaw_min, yaw_max)
         pitch_rate = msg.pitch_rate * tilt_axis.max_speed_rad_s if math.isfinite(msg.pitch_rate) else math.nan
         yaw_rate = msg.yaw_rate * pan_axis.max_speed_rad_s if math.isfinite(msg.yaw_rate) else math.nan
-        self._pitchyaw(msg.flags, pitch, yaw, pitch_rate, yaw_rate, source, now)
+        self.setpoints.pitch_yaw(msg.flags, pitch, yaw, pitch_rate, yaw_rate, source)
         self.stats.applied[msg.get_type()] += 1
 
     def _on_vehicle_state(self, msg: Any, source: Source, now: float) -> None:
         self._for_us(msg)
         if not self.arbiter.is_allowed(source[0]):
-            raise _Refused("system not allowed")
-        q = _unit(msg.q)
+            raise Refused("system not allowed")
+        q = unit_quaternion(msg.q)
         if q is None:
-            raise _Refused("vehicle attitude not a unit quaternion")
+            raise Refused("vehicle attitude not a unit quaternion")
         rate_z = msg.angular_velocity_z if math.isfinite(msg.angular_velocity_z) else 0.0
         delay = msg.q_estimated_delay_us * 1e-6 if 0 <= msg.q_estimated_delay_us < 1_000_000 else 0.0
-        self._vehicle = VehicleAttitude(q, (0.0, 0.0, rate_z), now - delay)
+        self.setpoints.vehicle = VehicleAttitude(q, (0.0, 0.0, rate_z), now - delay)
         self._gimbal_state_at = now
         self.stats.applied[msg.get_type()] += 1
 
     def _on_attitude_quaternion(self, msg: Any, source: Source, now: float) -> None:
         if not self.arbiter.is_allowed(source[0]):
-            raise _Refused("system not allowed")
+            raise Refused("system not allowed")
         if source[1] != self._m.MAV_COMP_ID_AUTOPILOT1:
-            raise _Refused("attitude not from an autopilot")
+            raise Refused("attitude not from an autopilot")
         if now - self._gimbal_state_at < VEHICLE_TIMEOUT_S:
             return  # AUTOPILOT_STATE_FOR_GIMBAL_DEVICE is streaming: it is the one meant for a gimbal
-        q = _unit((msg.q1, msg.q2, msg.q3, msg.q4))
+        q = unit_quaternion((msg.q1, msg.q2, msg.q3, msg.q4))
         body = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
         if q is None or not all(math.isfinite(v) for v in body):
-            raise _Refused("vehicle attitude malformed")
-        self._vehicle = VehicleAttitude.from_body_rates(q, body, now)
+            raise Refused("vehicle attitude malformed")
+        self.setpoints.vehicle = VehicleAttitude.from_body_rates(q, body, now)
         self.stats.applied[msg.get_type()] += 1
 
     def _on_command(self, msg: Any, source: Source, now: float) -> None:
         is_int = msg.get_type() == "COMMAND_INT"
         if msg.target_system not in (0, self.system_id) or msg.target_component not in (0, self.component_id):
-            raise _Refused("not for this component")
+            raise Refused("not for this component")
         handler = self._commands.get(msg.command)
         if handler is None:
             if msg.target_component == 0:
-                raise _Refused("broadcast command not for a gimbal")
+                raise Refused("broadcast command not for a gimbal")
             self._ack(msg, source, "MAV_RESULT_UNSUPPORTED")
             log.debug("unsupported command %d from %d/%d", msg.command, *source)
-            raise _Refused("unsupported command")
+            raise Refused("unsupported command")
         try:
             after = handler(self, msg, source, now, is_int)
-        except _Refused as refused:
+        except Refused as refused:
             self._ack(msg, source, refused.result)
             raise
         except Exception as exc:  # the rig refused (a fault), or the message was malformed: answer, count
             self._ack(msg, source, "MAV_RESULT_FAILED")
-            raise _Refused(f"failed: {type(exc).__name__}") from None
+            raise Refused(f"failed: {type(exc).__name__}") from None
         self._ack(msg, source, "MAV_RESULT_ACCEPTED")
         self.stats.applied[f"command {msg.command}"] += 1
         if after is not None:
@@ -605,14 +564,13 @@ class GimbalEndpoint:
         device = msg.z if is_int else msg.param7
         self._check_device(device)
         self._check_control(source)
-        self._pitchyaw(
+        self.setpoints.pitch_yaw(
             flags,
             math.radians(pitch),
             math.radians(yaw),
             math.radians(pitch_rate),
             math.radians(yaw_rate),
             source,
-            now,
             from_command=True,
         )
 
@@ -622,38 +580,37 @@ class GimbalEndpoint:
         params = (float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4))
         before = self.control
         if not self.arbiter.configure(source, params, now):
-            raise _Refused("control refused" if self.arbiter.is_allowed(source[0]) else "system not allowed")
+            raise Refused("control refused" if self.arbiter.is_allowed(source[0]) else "system not allowed")
         self._heard.setdefault(source, now)
         if self.control != before:
             self._status_dirty = True
-            if self._command_rates is not None and self._command_rates[2] not in self.control:
-                self._stop_command_rates()
+            self.setpoints.drop_rates_of(self.control)
 
     def _cmd_roi_location(self, msg: Any, source: Source, now: float, is_int: bool) -> None:
         self._check_device(msg.param1)
         self._check_control(source)
         if self.rig.config.site is None:
-            raise _Refused("ROI without a [site] in the rig config")
+            raise Refused("ROI without a [site] in the rig config")
         if is_int:
             lat, lon, height = msg.x * 1e-7, msg.y * 1e-7, float(msg.z)
             altitude = _ROI_FRAMES.get(msg.frame)
             if altitude is None:
-                raise _Refused("ROI frame not supported", "MAV_RESULT_UNSUPPORTED")
+                raise Refused("ROI frame not supported", "MAV_RESULT_UNSUPPORTED")
         else:
             lat, lon, height = float(msg.param5), float(msg.param6), float(msg.param7)
             altitude = "msl"  # COMMAND_LONG has no frame: the global frame, above mean sea level
         try:
             target = GeoTarget.from_deg(lat, lon, height, altitude, what="ROI")
         except InputError:
-            raise _Refused("ROI location out of range") from None
-        self._set(lambda: self.rig.set_target(target), flags=self._flags & ~(RETRACT | NEUTRAL), source=source)
+            raise Refused("ROI location out of range") from None
+        self.setpoints.target(target, source)
 
     def _cmd_roi_none(self, msg: Any, source: Source, now: float, is_int: bool) -> None:
         self._check_device(msg.param1)
         self._check_control(source)
         state = self.rig.loop.latest_state()
         pan, tilt = (state.pan, state.tilt) if state is not None else (self.rig.goal or (0.0, 0.0))
-        self._set(lambda: self.rig.set_joints(pan, tilt), flags=self._flags, source=source)
+        self.setpoints.target(JointsTarget(pan, tilt), source)
 
     def _cmd_request_message(self, msg: Any, source: Source, now: float, is_int: bool) -> Callable[[], None]:
         wanted = int(msg.param1) if math.isfinite(msg.param1) else -1
@@ -667,7 +624,7 @@ class GimbalEndpoint:
         send = senders.get(wanted)
         if send is None:
             log.debug("REQUEST_MESSAGE %d: not provided", wanted)
-            raise _Refused("message not provided", "MAV_RESULT_UNSUPPORTED")
+            raise Refused("message not provided", "MAV_RESULT_UNSUPPORTED")
         return lambda: send(now)  # after the ACK
 
     def _cmd_message_interval(self, msg: Any, source: Source, now: float, is_int: bool) -> None:
@@ -676,7 +633,7 @@ class GimbalEndpoint:
         name = names.get(wanted)
         if name is None:
             log.debug("SET_MESSAGE_INTERVAL %d: not provided", wanted)
-            raise _Refused("no interval for that message", "MAV_RESULT_UNSUPPORTED")
+            raise Refused("no interval for that message", "MAV_RESULT_UNSUPPORTED")
         interval = float(msg.param2)
         if interval == -1.0:
             self._periods[name] = 0.0
@@ -686,191 +643,8 @@ class GimbalEndpoint:
         elif math.isfinite(interval) and 1000.0 <= interval <= 100e6:  # 1 kHz .. one every 100 s
             self._periods[name] = interval * 1e-6
         else:
-            raise _Refused("message interval out of range")
+            raise Refused("message interval out of range")
         self._next[name] = self._origin[name] = now
-
-    # ------------------------------------------------------------------ setpoints
-
-    def _attitude_setpoint(
-        self, flags: int, q: Any, pitch_rate: float, yaw_rate: float, source: Source, now: float
-    ) -> None:
-        if self._special(flags, source):
-            return
-        values = [float(v) for v in q]
-        if all(math.isfinite(v) for v in values):
-            unit = _unit(values)
-            if unit is None:
-                raise _Refused("quaternion not of unit length")
-            self._orientation_setpoint(unit, flags, source)
-            return
-        self._rates(flags, pitch_rate, yaw_rate, source, from_command=False)
-
-    def _pitchyaw(
-        self,
-        flags: int,
-        pitch: float,
-        yaw: float,
-        pitch_rate: float,
-        yaw_rate: float,
-        source: Source,
-        now: float,
-        *,
-        from_command: bool = False,
-    ) -> None:
-        if self._special(flags, source):
-            return
-        if math.isfinite(pitch) or math.isfinite(yaw):
-            if not math.isfinite(pitch) or not math.isfinite(yaw):
-                # one angle not set: keep the other axis where it is (vehicle frame)
-                state = self.rig.loop.latest_state()
-                here_pitch, here_yaw = frames.angles_from_joints(*(
-                    (state.pan, state.tilt) if state is not None else (self.rig.goal or (0.0, 0.0))
-                ))
-                pitch = pitch if math.isfinite(pitch) else here_pitch
-                yaw = yaw if math.isfinite(yaw) else here_yaw
-                flags &= ~YAW_IN_EARTH_FRAME
-            if abs(pitch) > 4.0 * math.pi or abs(yaw) > 1e5:
-                raise _Refused("angle out of range")
-            self._orientation_setpoint(frames.euler_frd(0.0, pitch, yaw), flags, source)
-            return
-        self._rates(flags, pitch_rate, yaw_rate, source, from_command=from_command)
-
-    def _special(self, flags: int, source: Source) -> bool:
-        """RETRACT (the park pose; torque released there when ``safety.on_exit`` is "release") and NEUTRAL (forward
-        and level, the joints' zero): True when the flags asked one of them."""
-        if flags & RETRACT:
-            if self._retracted:
-                return True  # a stream of retract setpoints: once is enough (and keeps a released rig released)
-            park = self.rig.config.control.park.pose
-            solution = park.solve(self.rig.geometry, current=self.rig.goal)
-            self._set(lambda: self.rig.set_target(park), flags=RETRACT, source=source)
-            self._park = (float(solution.pan), float(solution.tilt))
-            self._retract_release = self.rig.config.safety.on_exit == "release"
-            self._retracted = True
-            return True
-        if flags & NEUTRAL:
-            self._set(lambda: self.rig.set_joints(0.0, 0.0), flags=NEUTRAL, source=source)
-            return True
-        return False
-
-    def _orientation_setpoint(self, setpoint: Quaternion, flags: int, source: Source) -> None:
-        """An FRD attitude with its frame flags: relative to the rig's base (a fixed target), or held against the
-        vehicle's (or the fixed mount's) attitude, solved every cycle (a path)."""
-        rig = self.rig
-        if follows_vehicle(flags):
-            target = OrientationTarget(frames.frd_to_flu(setpoint))
-            solution = target.solve(rig.geometry, current=rig.goal)
-            self._note_solution(solution)
-            self._set(lambda: rig.set_target(target), flags=flags, source=source)
-            return
-        cache: dict[str, Any] = {}
-
-        def pointing(t: float) -> JointsTarget:
-            # Where the vehicle will be when the servos get there: they trail the loop's goals (lag_s).
-            vehicle = self._vehicle_at(t + rig.loop.lag_s)
-            if vehicle is None and "fixed" in cache:
-                return cache["fixed"]  # type: ignore[no-any-return]
-            attitude = vehicle if vehicle is not None else self._fixed
-            target = OrientationTarget(world_orientation(setpoint, flags, attitude))
-            solution = target.solve(rig.geometry, current=cache.get("current", rig.goal))
-            self._note_solution(solution)
-            joints = JointsTarget(float(solution.pan), float(solution.tilt))
-            cache["current"] = (joints.pan, joints.tilt)
-            if vehicle is None:
-                cache["fixed"] = joints
-            return joints
-
-        self._set(lambda: rig.set_path(pointing), flags=flags, source=source)
-        self._path = pointing
-
-    def _vehicle_at(self, t: float) -> Quaternion | None:
-        """The vehicle's attitude at ``t``, predicted (at most MAX_PREDICT_S ahead of the last one: a stream that
-        stopped leaves the rig holding that, not swinging to another frame), or None when no vehicle was ever
-        heard (a fixed mount)."""
-        vehicle = self._vehicle
-        return None if vehicle is None else vehicle.at(t)
-
-    def _note_solution(self, solution: Any) -> None:
-        clamped = bool(solution.clamped)
-        self._clamped = (clamped, clamped)
-        self._roll_residual = float(solution.roll_residual)
-
-    def _rates(self, flags: int, pitch_rate: float, yaw_rate: float, source: Source, *, from_command: bool) -> None:
-        if not (math.isfinite(pitch_rate) or math.isfinite(yaw_rate)):
-            raise _Refused("nothing set (all NaN)")
-        pan_rate, tilt_rate = frames.joint_rates(
-            pitch_rate if math.isfinite(pitch_rate) else 0.0, yaw_rate if math.isfinite(yaw_rate) else 0.0
-        )
-        config = self.rig.config
-        if abs(pan_rate) > config.pan.max_speed_rad_s * (1 + 1e-9) or abs(tilt_rate) > config.tilt.max_speed_rad_s * (
-            1 + 1e-9
-        ):
-            raise _Refused("rate beyond the max speed")
-        self._set(lambda: self.rig.set_rates(pan_rate, tilt_rate), flags=flags, source=source)
-        self._clamped = (False, False)
-        if from_command and (pan_rate or tilt_rate):
-            self._command_rates = (pan_rate, tilt_rate, source)
-            self._heard[source] = max(self._heard.get(source, -math.inf), self._clock.now())
-
-    def _set(self, apply: Callable[[], None], *, flags: int, source: Source) -> None:
-        """Give the controller a setpoint: torque back on after a retract released it; the flags kept for the
-        status. A refusal by the controller (a fault, a target it cannot take) is counted, not raised."""
-        self._command_rates = None
-        self._retract_release = False
-        self._retracted = False
-        try:
-            if self._torque_off:
-                self.rig.set_torque(True)
-                self._torque_off = False
-            apply()
-        except PantiltError as exc:
-            log.warning("setpoint from %d/%d refused: %s", *source, exc)
-            raise _Refused(f"refused by the rig: {type(exc).__name__}", "MAV_RESULT_FAILED") from None
-        flags &= _STATUS_FLAG_MASK
-        if not flags & (YAW_IN_EARTH_FRAME | YAW_IN_VEHICLE_FRAME):
-            flags |= YAW_IN_EARTH_FRAME if flags & YAW_LOCK else YAW_IN_VEHICLE_FRAME
-        if flags != self._flags:
-            self._flags = flags
-            self._status_dirty = True
-
-    def _renew_command_rates(self, now: float) -> None:
-        held = self._command_rates
-        if held is None:
-            return
-        pan_rate, tilt_rate, source = held
-        setpoint = self.rig.loop.setpoint
-        if setpoint.kind != "rates" or setpoint.rates != (pan_rate, tilt_rate):
-            self._command_rates = None  # another setpoint replaced them (through the API, say)
-            return
-        heard = self._heard.get(source, -math.inf)
-        if now - heard > self.settings.control_timeout_s:
-            self._stop_command_rates()  # the sender fell silent: the loop's deadman takes it from here
-            return
-        if now - setpoint.time >= 0.5 * self.rig.config.control.setpoint_timeout_s:
-            try:
-                self.rig.set_rates(pan_rate, tilt_rate)
-            except PantiltError as exc:
-                log.warning("renewing the rates: %s", exc)
-                self._command_rates = None
-
-    def _stop_command_rates(self) -> None:
-        self._command_rates = None  # not renewed: the deadman brings the rig to rest
-
-    def _check_retract(self) -> None:
-        if not self._retract_release:
-            return
-        state = self.rig.loop.latest_state()
-        if state is None or state.moving or max(abs(state.pan - self._park[0]), abs(state.tilt - self._park[1])) > (
-            _PARKED_RAD
-        ):
-            return  # not there yet
-        self._retract_release = False
-        try:
-            self.rig.loop.hold()
-            self.rig.set_torque(False)
-            self._torque_off = True
-        except PantiltError as exc:
-            log.warning("releasing torque after the retract: %s", exc)
 
     _handlers: ClassVar[dict[str, Callable[[GimbalEndpoint, Any, Source, float], None]]] = {
         "HEARTBEAT": _on_heartbeat,
@@ -911,20 +685,6 @@ def _bind_loopback(conn: Any, connection: str) -> None:
         return
     if loopback:
         conn.port.bind(("127.0.0.1", 0))
-
-
-def _unit(values: Any) -> Quaternion | None:
-    """A quaternion (w, x, y, z) within :data:`UNIT_TOLERANCE` of unit length, normalized; None otherwise."""
-    try:
-        w, x, y, z = (float(v) for v in values)
-    except (TypeError, ValueError):
-        return None
-    if not all(math.isfinite(v) for v in (w, x, y, z)):
-        return None
-    norm = math.sqrt(w * w + x * x + y * y + z * z)
-    if abs(norm - 1.0) > UNIT_TOLERANCE:
-        return None
-    return Quaternion(w / norm, x / norm, y / norm, z / norm)
 
 
 def _id(value: int | None, default: int, what: str, lo: int, hi: int) -> int:

@@ -28,6 +28,8 @@ if TYPE_CHECKING:
 __all__ = [
     "Arbiter",
     "EndpointStats",
+    "Refused",
+    "Source",
     "capability_flags",
     "failure_flags",
     "load_mavutil",
@@ -74,6 +76,16 @@ def load_mavutil() -> Any:
 
 
 Source = tuple[int, int]  # (system id, component id)
+
+
+class Refused(Exception):
+    """A message or command not acted on: ``reason`` is what the counts say (a short fixed phrase, never a value
+    the client sent), ``result`` the MAV_RESULT name a command is answered with."""
+
+    def __init__(self, reason: str, result: str = "MAV_RESULT_DENIED") -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.result = result
 
 
 class Arbiter:
