@@ -373,45 +373,28 @@ class GimbalEndpoint:
         )
 
     def _send_manager_information(self, now: float) -> None:
-        yaw_min, yaw_max, pitch_min, pitch_max = self._limits()
+        cap = capability_flags(self.rig, self._m)
         self._send(
-            "gimbal_manager_information",
-            self._time_boot_ms(now),
-            capability_flags(self.rig, self._m),
-            self.device_id,
-            0.0,
-            0.0,
-            pitch_min,
-            pitch_max,
-            yaw_min,
-            yaw_max,
+            "gimbal_manager_information", self._time_boot_ms(now), cap, self.device_id, *self._limit_fields()
         )
 
     def _send_device_information(self, now: float) -> None:
-        yaw_min, yaw_max, pitch_min, pitch_max = self._limits()
         config = self.rig.config
         model = f"{config.pan.model}/{config.tilt.model}"[:32]
         cap = capability_flags(self.rig, self._m)
+        names = (b"pantilt", model.encode(), b"dry run" if self.rig.dry_run else b"")
+        versions = (0, 0, 0)  # firmware, hardware, uid: a rig of two servos has none of its own
+        custom_cap = 0
+        limits = self._limit_fields()
         self._send(
-            "gimbal_device_information",
-            self._time_boot_ms(now),
-            b"pantilt",
-            model.encode(),
-            b"dry run" if self.rig.dry_run else b"",
-            0,
-            0,
-            0,
-            cap & 0xFFFF,
-            0,
-            0.0,
-            0.0,
-            pitch_min,
-            pitch_max,
-            yaw_min,
-            yaw_max,
-            self.device_id,
-            cap,
-        )
+            "gimbal_device_information", self._time_boot_ms(now), *names, *versions, cap & 0xFFFF, custom_cap,
+            *limits, self.device_id, cap,
+        )  # fmt: skip
+
+    def _limit_fields(self) -> tuple[float, float, float, float, float, float]:
+        """(roll min, max, pitch min, max, yaw min, max) as the information messages give them: no roll axis."""
+        yaw_min, yaw_max, pitch_min, pitch_max = self._limits()
+        return 0.0, 0.0, pitch_min, pitch_max, yaw_min, yaw_max
 
     def _limits(self) -> tuple[float, float, float, float]:
         """(yaw min, yaw max, pitch min, pitch max) in radians, MAVLink's sense (yaw = −pan)."""
