@@ -99,6 +99,10 @@ def _mavlink(args: argparse.Namespace) -> int:
                 flush=True,
             )
             with endpoint:
+                address = endpoint.local_address
+                if address is not None and address[0] not in ("127.0.0.1", "::1"):
+                    # The user asked for it (udpin:0.0.0.0:…, a LAN address): say so, the gimbal is reachable.
+                    print(f"listening on {address[0]}:{address[1]}: reachable from the network", file=sys.stderr)
                 endpoint.run_for(duration)
     except KeyboardInterrupt:
         status = 130

@@ -8,8 +8,8 @@ the ground station and the autopilot, and MAVSDK 4.1.0 where it is installed. Ea
   the configured ``status_rate_hz`` (10). Target: within 5 %.
 - **Setpoint message in → goal packet out**: a GIMBAL_MANAGER_SET_ATTITUDE sent (perf_counter just before the
   send) to the end of the first loop cycle that followed the setpoint it became (the loop's public observer hook,
-  after that cycle's Goal Position Sync Write): median and p99. Bounded by the loop's period (10 ms at 100 Hz) plus
-  the endpoint's poll (10 ms at most while idle).
+  after that cycle's Goal Position Sync Write): median and p99. Bounded by the loop's period (10 ms at 100 Hz): the
+  endpoint's thread wakes on the datagram (select) and hands the setpoint on at once.
 - **set_angles(pitch=−20°, yaw=30°)** by MAVSDK (by a pymavlink DO_GIMBAL_MANAGER_PITCHYAW without it): the rig's
   error from tilt −20°, pan −30° once settled (target ≤ 0.2°), and MAVSDK's ``get_attitude`` error from the same
   (target ≤ 0.5°).
@@ -131,8 +131,8 @@ def _latency_rows(quick: bool) -> list[Row]:
             SECTION,
             "GIMBAL_MANAGER_SET_ATTITUDE in → goal packet out",
             stat_of(out),
-            note=f"p99 {p99 * 1e3:.2f} ms; the loop at {1 / period:g} Hz takes it at its next cycle, the endpoint's "
-            "thread polls every 10 ms at most while idle",
+            note=f"p99 {p99 * 1e3:.2f} ms; the loop at {1 / period:g} Hz takes it at its next cycle (the endpoint's "
+            "thread wakes on the datagram)",
             extra={"p99_s": p99, "samples": len(out)},
         )
     ]
