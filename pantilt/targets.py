@@ -40,6 +40,11 @@ non-numbers (booleans included), NaN/Infinity, a zero quaternion or direction, a
 longitude beyond ±180° (refused, not wrapped), a height beyond −12 km … 1e8 m raise
 :class:`~pantilt.errors.InputError` with a message naming the key. :func:`as_target` turns anything the API
 accepts as a target into a Target.
+
+A stream line may also be a **detection** — ``{"pixel": [u, v]}``, ``{"bbox": [x, y, w, h]}`` or
+``{"lost": true}``, what a detector saw in a camera frame (:mod:`pantilt.vision.detection` has the forms):
+:func:`parse_stream_line` reads every stream line, a target or a detection, and is what ``solve --stdin``,
+``track`` and ``sim`` use.
 """
 
 from __future__ import annotations
@@ -55,9 +60,11 @@ from pantilt._validate import describe, real, vec3
 from pantilt.errors import InputError
 from pantilt.kinematics.site import ALTITUDES, Altitude, check_altitude, check_place, check_place_deg
 from pantilt.quaternion import Quaternion
+from pantilt.vision.detection import DETECTION_KEYS, Detection, parse_detection
 
 if TYPE_CHECKING:
     from pantilt.kinematics import JointTarget, PanTiltGeometry
+    from pantilt.vision.intrinsics import Intrinsics
 
 __all__ = [
     "FORM_KEYS",
@@ -71,6 +78,7 @@ __all__ = [
     "SolvedTarget",
     "Target",
     "as_target",
+    "parse_stream_line",
     "parse_target",
     "parse_target_line",
     "solve_target",
@@ -502,6 +510,11 @@ def parse_target(
     named = presets is not None or park is not None
     allowed = set(FORM_KEYS) | set(_OPTIONAL) | (set(NAMED_KEYS) if named else set())
     unknown = sorted(set(data) - allowed)
+    if unknown and any(k in data for k in DETECTION_KEYS):
+        raise InputError(
+            "a detection (pixel, bbox or lost) is not a target by itself: it is read with the camera's intrinsics "
+            "(parse_stream_line) and followed by a tracker (pantilt track)"
+        )
     if unknown:
         raise InputError(
             f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(json.dumps(k) for k in unknown)}; "
@@ -574,6 +587,25 @@ def parse_target_line(
     if not isinstance(line, str):
         raise InputError(f"a target line must be a str, got {type(line).__name__}")
     return parse_target(decode_line(line), presets=presets, park=park, source=source)
+
+
+def parse_stream_line(
+    line: str,
+    *,
+    camera: Intrinsics | None = None,
+    presets: Mapping[str, Target] | None = None,
+    park: Target | None = None,
+    source: str | None = None,
+) -> Target | Detection:
+    """Any stream line: a :class:`~pantilt.vision.detection.Detection` when it holds ``pixel``, ``bbox`` or
+    ``lost`` (checked on ``camera``, the rig's intrinsics; None: such a line is refused as needing ``[camera]``),
+    else a :data:`Target` as :func:`parse_target_line` reads it. InputError naming the problem."""
+    if not isinstance(line, str):
+        raise InputError(f"a stream line must be a str, got {type(line).__name__}")
+    data = decode_line(line)
+    if any(k in data for k in DETECTION_KEYS):
+        return parse_detection(data, camera)
+    return parse_target(data, presets=presets, park=park, source=source)
 
 
 def target_lines(lines: Iterable[str]) -> Iterator[tuple[int, str]]:

@@ -30,7 +30,31 @@ ALLOWED: dict[str, tuple[str, ...]] = {
     "pantilt.camera": ("pantilt.errors", "pantilt._validate", "pantilt.quaternion"),
     # geometry.py (the scalar solve) and batch.py (the vectorised sequence, built on geometry).
     "pantilt.kinematics": ("pantilt.errors", "pantilt._validate", "pantilt.quaternion", "pantilt.kinematics"),
-    "pantilt.targets": ("pantilt.errors", "pantilt._validate", "pantilt.quaternion", "pantilt.kinematics"),
+    "pantilt.targets": (
+        "pantilt.errors",
+        "pantilt._validate",
+        "pantilt.quaternion",
+        "pantilt.kinematics",
+        "pantilt.vision.detection",
+    ),
+    # The camera's image: intrinsics, detections (below the targets: one parser reads every stream line) and the
+    # tracker (which makes targets). Never the controller or the CLI: they use it.
+    "pantilt.vision": (
+        "pantilt.errors",
+        "pantilt._validate",
+        "pantilt.quaternion",
+        "pantilt.kinematics",
+        "pantilt.targets",
+        "pantilt.vision",
+    ),
+    "pantilt.vision.detection": (
+        "pantilt.errors",
+        "pantilt._validate",
+        "pantilt.quaternion",
+        "pantilt.kinematics",
+        "pantilt.vision.intrinsics",
+    ),
+    "pantilt.vision.intrinsics": ("pantilt.errors", "pantilt._validate"),
     "pantilt.models": ("pantilt.errors", "pantilt._validate", "pantilt.models"),
     "pantilt.joint": ("pantilt.errors", "pantilt._validate", "pantilt.models"),
     # The emulator: the wire protocol and servo behaviour, from the spec. Never the bus, the controller or the SDK.
@@ -72,6 +96,7 @@ ALLOWED: dict[str, tuple[str, ...]] = {
         "pantilt.targets",
         "pantilt.config",
         "pantilt.protocol.constants",
+        "pantilt.vision.intrinsics",
     ),
     # The validation also reads a dxlsim:// port with the emulator's own URL parser (imported lazily, for such a
     # port only): an unknown option is refused when the config loads, naming the file and bus.port.
@@ -85,6 +110,7 @@ ALLOWED: dict[str, tuple[str, ...]] = {
         "pantilt.targets",
         "pantilt.config",
         "pantilt.protocol.constants",
+        "pantilt.vision.intrinsics",
         "pantilt.sim.urlhandler",
         "pantilt.sim.network",
     ),

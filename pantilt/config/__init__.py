@@ -28,6 +28,7 @@ from pantilt.config.model import (
     BUILTIN_SOURCE,
     NAME_PATTERN,
     BusConfig,
+    CameraConfig,
     ControlConfig,
     JointConfig,
     Landmark,
@@ -39,6 +40,7 @@ from pantilt.config.model import (
     SiteConfig,
     Tour,
     TourStep,
+    TrackingConfig,
 )
 from pantilt.config.parse import (
     default_config,
@@ -54,6 +56,7 @@ __all__ = [
     "BUILTIN_SOURCE",
     "NAME_PATTERN",
     "BusConfig",
+    "CameraConfig",
     "ControlConfig",
     "JointConfig",
     "Landmark",
@@ -65,6 +68,7 @@ __all__ = [
     "SiteConfig",
     "Tour",
     "TourStep",
+    "TrackingConfig",
     "default_config",
     "load_config",
     "loads_config",

@@ -33,11 +33,13 @@ if TYPE_CHECKING:
     from pantilt.kinematics.site import Site
     from pantilt.quaternion import Quaternion
     from pantilt.targets import GeoTarget, JointsTarget, OrientationTarget, PointTarget, PresetTarget
+    from pantilt.vision.intrinsics import Intrinsics
 
 __all__ = [
     "BUILTIN_SOURCE",
     "NAME_PATTERN",
     "BusConfig",
+    "CameraConfig",
     "ControlConfig",
     "JointConfig",
     "Landmark",
@@ -51,6 +53,7 @@ __all__ = [
     "TourDirection",
     "TourOrder",
     "TourStep",
+    "TrackingConfig",
 ]
 
 #: The rule of a ``[presets.NAME]`` and a ``[landmarks.NAME]`` name: letters, digits, ``-`` and ``_``, at most 64,
@@ -69,6 +72,8 @@ _DEFAULT_MAX_ACCEL_DPS2 = 360.0
 _DEFAULT_RATE_HZ = 50.0  # reachable at every baud rate down to 57600 with two servos
 _DEFAULT_SETPOINT_TIMEOUT_S = 0.5  # a joystick or a ground station sends rates far more often than this
 _DEFAULT_MAX_TEMPERATURE_C = 65.0  # below the servos' own shutdown (AX 70 °C, X series 80 °C)
+_DEFAULT_LOST_AFTER_S = 0.5  # several frames of any detector (a 15 fps one misses 7 in a row before this)
+_DEFAULT_HOLD_S = 2.0
 
 PresetKind = Literal["joints", "ypr", "quat", "look_at", "geo"]
 TourOrder = Literal["sequential", "random"]
@@ -472,6 +477,52 @@ class ControlConfig:
 
 
 @dataclass(frozen=True)
+class CameraConfig:
+    """``[camera]``'s intrinsics, as the file gave them: ``width_px``, ``height_px``, ``fx_px``, ``fy_px``,
+    ``cx_px``, ``cy_px`` and ``distortion`` (k1, k2, p1, p2, k3: OpenCV's plumb-bob order); or ``hfov_deg`` with
+    the size (square pixels, centred, no distortion); or ``intrinsics_file``, the ROS / OpenCV calibration YAML
+    (as written, relative to the config's directory). ``intrinsics``: the camera model they make (pixels, in
+    :mod:`pantilt.vision.intrinsics`)."""
+
+    intrinsics: Intrinsics
+    width_px: int | None = None
+    height_px: int | None = None
+    fx_px: float | None = None
+    fy_px: float | None = None
+    cx_px: float | None = None
+    cy_px: float | None = None
+    distortion: tuple[float, float, float, float, float] | None = None
+    hfov_deg: float | None = None
+    intrinsics_file: str | None = None
+
+    def to_data(self) -> dict[str, Any]:
+        """The keys as given (TOML data)."""
+        data: dict[str, Any] = {}
+        for key in ("width_px", "height_px", "fx_px", "fy_px", "cx_px", "cy_px", "hfov_deg", "intrinsics_file"):
+            value = getattr(self, key)
+            if value is not None:
+                data[key] = value
+        if self.distortion is not None:
+            data["distortion"] = list(self.distortion)
+        return data
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    """``[tracking]``: following what the camera sees. ``lost_after_s``: no detection for this long (s) and the
+    object is lost: the rig holds; ``hold_s``: how long it holds (s) before ``on_lost`` — ``"hold"`` (keep
+    holding) or the name of a preset to go to."""
+
+    lost_after_s: float = _DEFAULT_LOST_AFTER_S
+    hold_s: float = _DEFAULT_HOLD_S
+    on_lost: str = "hold"
+
+    def to_data(self) -> dict[str, Any]:
+        """The table as TOML data (every key)."""
+        return {"lost_after_s": self.lost_after_s, "hold_s": self.hold_s, "on_lost": self.on_lost}
+
+
+@dataclass(frozen=True)
 class RigConfig:
     """A whole rig, validated. ``source`` is the file it came from (or :data:`BUILTIN_SOURCE`).
 
@@ -491,6 +542,8 @@ class RigConfig:
     site: SiteConfig | None = None
     landmarks: dict[str, Landmark] = field(default_factory=dict)
     tours: dict[str, Tour] = field(default_factory=dict)
+    camera: CameraConfig | None = None
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
 
     @property
     def is_builtin(self) -> bool:
@@ -574,7 +627,7 @@ class RigConfig:
             "pan": _joint_data(self.pan),
             "tilt": _joint_data(self.tilt),
             "mount": mount,
-            "camera": {"offset_m": list(self.camera_offset_m)},
+            "camera": {"offset_m": list(self.camera_offset_m), **(self.camera.to_data() if self.camera else {})},
         }
         if self.site is not None:
             data["site"] = self.site.to_data()
@@ -589,6 +642,7 @@ class RigConfig:
         }
         if self.tours:
             data["tours"] = {name: tour.to_data() for name, tour in self.tours.items()}
+        data["tracking"] = self.tracking.to_data()
         return data
 
     def dump_toml(self) -> str:

@@ -31,7 +31,9 @@ from typing import TYPE_CHECKING, Any
 
 from pantilt._validate import describe
 from pantilt.config.model import (
+    _DEFAULT_HOLD_S,
     _DEFAULT_LATENCY_MS,
+    _DEFAULT_LOST_AFTER_S,
     _DEFAULT_MAX_ACCEL_DPS2,
     _DEFAULT_MAX_SPEED_DPS,
     _DEFAULT_MAX_TEMPERATURE_C,
@@ -41,6 +43,7 @@ from pantilt.config.model import (
     BUILTIN_SOURCE,
     NAME_PATTERN,
     BusConfig,
+    CameraConfig,
     ControlConfig,
     JointConfig,
     Landmark,
@@ -51,6 +54,7 @@ from pantilt.config.model import (
     SiteConfig,
     Tour,
     TourStep,
+    TrackingConfig,
     _check_ticks,
     _reach_rad,
     _tick_range,
@@ -104,6 +108,7 @@ _ANGLE_BOUND_DEG = 360.0  # Euler angles in a config: any rotation is within ±3
 
 _TOP_KEYS = (
     "bus", "pan", "tilt", "mount", "camera", "site", "presets", "landmarks", "tours", "safety", "control",
+    "tracking",
 )
 _BUS_KEYS = ("port", "baud", "protocol", "latency_ms", "retries", "timeout_ms", "return_delay_us")
 _JOINT_KEYS = (
@@ -119,7 +124,9 @@ _JOINT_KEYS = (
     "multi_turn",
 )
 _MOUNT_KEYS = ("ypr_deg", "quat", "position_m")
-_CAMERA_KEYS = ("offset_m",)
+_INTRINSICS_KEYS = ("width_px", "height_px", "fx_px", "fy_px", "cx_px", "cy_px", "distortion")
+_CAMERA_KEYS = ("offset_m", *_INTRINSICS_KEYS, "hfov_deg", "intrinsics_file")
+_TRACKING_KEYS = ("lost_after_s", "hold_s", "on_lost")
 _PRESET_KEYS = ("pan_deg", "tilt_deg", "ypr_deg", "quat", "look_at_m", "geo", "altitude")
 _SITE_KEYS = ("lat_deg", "lon_deg", "height_m", "altitude_msl_m", "geoid_separation_m", "heading_deg", "level_deg")
 _LANDMARK_KEYS = ("geo", "altitude", "pan_deg", "tilt_deg")
@@ -336,6 +343,16 @@ _RATE_HZ = _Number("rate_hz", 1.0, 1000.0, "a rate", "Hz", default=_DEFAULT_RATE
 _SETPOINT_TIMEOUT_S = _Number(
     "setpoint_timeout_s", 0.0, 60.0, "a time", "s", lo_open=True, default=_DEFAULT_SETPOINT_TIMEOUT_S
 )
+_IMAGE_SIZE_PX = _Integer("width_px", 1, 100_000, "an image size in pixels, an integer")
+_FOCAL_PX = _Number("fx_px", 0.0, 1e6, "a focal length", "pixels", lo_open=True)
+_PRINCIPAL_PX = _Number(
+    "cx_px", -1e6, 1e6, "a principal point", "pixels", note="(OpenCV's: from the top-left pixel's centre)"
+)
+_HFOV_DEG = _Number(
+    "hfov_deg", 0.0, 180.0, "a horizontal field of view", "degrees", lo_open=True, note="(edge to edge)"
+)
+_LOST_AFTER_S = _Number("lost_after_s", 0.0, 60.0, "a time", "s", lo_open=True, default=_DEFAULT_LOST_AFTER_S)
+_HOLD_S = _Number("hold_s", 0.0, 3600.0, "a time", "s", default=_DEFAULT_HOLD_S)
 _LAT_DEG = _Number("lat_deg", -90.0, 90.0, "a latitude", "degrees", note="(WGS84, north positive)")
 _LON_DEG = _Number(
     "lon_deg", -180.0, 180.0, "a longitude", "degrees", note="(WGS84, east positive; not wrapped: 190 is -170)"
@@ -510,6 +527,7 @@ def parse_config(data: Mapping[str, Any], *, source: str) -> RigConfig:
     tilt = _parse_joint(top.data["tilt"], "tilt", source)
     bus = _parse_bus(top.data["bus"], source, pan, tilt)
     mount, camera_offset = _parse_mount(top.data.get("mount", {}), top.data.get("camera", {}), source)
+    camera = _parse_camera(top.data.get("camera", {}), source)
     safety = _parse_safety(top.data.get("safety", {}), source, pan, tilt)
     control_table = _Table(top.data.get("control", {}), ("control",), source, _CONTROL_KEYS, what="the control loop")
     rate_hz = control_table.number(_RATE_HZ)
@@ -546,8 +564,11 @@ def parse_config(data: Mapping[str, Any], *, source: str) -> RigConfig:
     park, park_name = _parse_park(control_table, presets, partial, geometry)
     landmarks = _parse_landmarks(top.data["landmarks"], source, partial) if top.has("landmarks") else {}
     tours = _parse_tours(top.data.get("tours", {}), source, partial, presets, geometry)
+    tracking = _parse_tracking(top.data.get("tracking", {}), source, presets)
     return dataclasses.replace(
         partial,
+        camera=camera,
+        tracking=tracking,
         presets=presets,
         control=ControlConfig(
             rate_hz=rate_hz, park=park, park_preset=park_name, setpoint_timeout_s=setpoint_timeout_s
@@ -917,6 +938,68 @@ def _parse_mount(
                 f"(metres, not millimetres), got {_num(length)} m",
             )
     return MountConfig(ypr_deg=ypr, quat=quat, position_m=position), offset
+
+
+def _parse_camera(data: object, source: str) -> CameraConfig | None:
+    """``[camera]``'s intrinsics (the offset is :func:`_parse_mount`'s): one of the three ways, or none."""
+    from pantilt.errors import InputError
+    from pantilt.vision.intrinsics import Intrinsics, read_calibration_yaml
+
+    table = _Table(data, ("camera",), source, _CAMERA_KEYS, what="the camera")
+    given = [k for k in _CAMERA_KEYS[1:] if table.has(k)]
+    if not given:
+        return None
+    if table.has("intrinsics_file"):
+        if len(given) > 1:
+            raise table.fail(given[1] if given[0] == "intrinsics_file" else given[0],
+                             "expected either camera.intrinsics_file or the intrinsics as keys, not both")
+        name = table.string("intrinsics_file", expect="the path of a camera calibration YAML (ROS / OpenCV)")
+        path = Path(name)
+        if not path.is_absolute() and not source.startswith("<"):
+            path = Path(source).parent / path  # relative to the config's directory, not to where pantilt runs
+        try:
+            intrinsics = read_calibration_yaml(path)
+        except InputError as exc:
+            raise table.fail("intrinsics_file", str(exc)) from None
+        return CameraConfig(intrinsics, intrinsics_file=name)
+    width = table.integer(_IMAGE_SIZE_PX)
+    height = table.integer(dataclasses.replace(_IMAGE_SIZE_PX, key="height_px"))
+    if table.has("hfov_deg"):
+        others = [k for k in given if k not in ("width_px", "height_px", "hfov_deg")]
+        if others:
+            raise table.fail(others[0], "expected either camera.hfov_deg (square pixels, centred, no distortion) "
+                             "or fx_px, fy_px, cx_px, cy_px, not both")
+        hfov = table.number(_HFOV_DEG)
+        return CameraConfig(Intrinsics.from_hfov(width, height, math.radians(hfov)), width_px=width,
+                            height_px=height, hfov_deg=hfov)
+    fx = table.number(_FOCAL_PX)
+    fy = table.number(dataclasses.replace(_FOCAL_PX, key="fy_px"))
+    cx = table.number(_PRINCIPAL_PX)
+    cy = table.number(dataclasses.replace(_PRINCIPAL_PX, key="cy_px"))
+    k1, k2, p1, p2, k3 = (
+        table.vector("distortion", 5, what="coefficients [k1, k2, p1, p2, k3] (OpenCV's plumb-bob order)")
+        if table.has("distortion") else (0.0, 0.0, 0.0, 0.0, 0.0)
+    )
+    try:
+        intrinsics = Intrinsics(width, height, fx, fy, cx, cy, (k1, k2, p1, p2, k3))
+    except InputError as exc:
+        text = str(exc)
+        key = next((k for k, word in (("cx_px", "point cx"), ("cy_px", "point cy")) if word in text), "distortion")
+        raise table.fail(key, f"expected intrinsics that describe the image: {exc}") from None
+    return CameraConfig(intrinsics, width, height, fx, fy, cx, cy,
+                        (k1, k2, p1, p2, k3) if table.has("distortion") else None)
+
+
+def _parse_tracking(data: object, source: str, presets: Mapping[str, Preset]) -> TrackingConfig:
+    table = _Table(data, ("tracking",), source, _TRACKING_KEYS, what="following what the camera sees")
+    lost_after = table.number(_LOST_AFTER_S)
+    hold = table.number(_HOLD_S)
+    names = ", ".join(f'"{n}"' for n in presets)
+    expect = '"hold" or the name of a preset' + (f" ({names})" if names else " (none defined)")
+    on_lost = table.string("on_lost", default="hold", expect=expect)
+    if on_lost != "hold" and on_lost not in presets:
+        raise table.fail("on_lost", f"expected {expect}, got {on_lost!r}{_suggest(on_lost, list(presets))}")
+    return TrackingConfig(lost_after_s=lost_after, hold_s=hold, on_lost=on_lost)
 
 
 # --------------------------------------------------------------------------- [site], places, [landmarks]

@@ -121,8 +121,12 @@ def _pace(rig: PanTiltController) -> None:
 
 
 def _setpoint(rig: PanTiltController, given: object, start: bool = False) -> Setpoint:
-    """The loop's setpoint for ``given``; ``start``: the loop's thread runs the cycles (else this generator)."""
-    setpoint = Setpoint("target", rig.clock.now(), as_target(given, use="track"))
+    """The loop's setpoint for ``given`` (a callable: a path, as :meth:`PanTiltController.set_path` takes, such as
+    an image tracker's prediction); ``start``: the loop's thread runs the cycles (else this generator)."""
+    if callable(given) and not isinstance(given, type):
+        setpoint = Setpoint("path", rig.clock.now(), path=given)
+    else:
+        setpoint = Setpoint("target", rig.clock.now(), as_target(given, use="track"))
     rig._loop.set(setpoint, start=start)
     return setpoint
 
