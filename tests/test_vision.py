@@ -5,7 +5,10 @@ pixel from scipy's Rotation, never from the code under test."""
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -201,7 +204,8 @@ def test_a_bad_calibration_file_is_refused_naming_the_file_and_key(
 def rig_config(camera: dict[str, Any] | None = None, tracking: dict[str, Any] | None = None,
                source: str = "<test>") -> RigConfig:
     tree = default_config().to_data()
-    tree["camera"].update(camera or {})
+    if camera is not None:  # in place of the built-in rig's camera (its offset kept)
+        tree["camera"] = {"offset_m": tree["camera"]["offset_m"], **camera}
     if tracking is not None:
         tree["tracking"] = tracking
     return parse_config(tree, source=source)
@@ -221,7 +225,9 @@ def test_the_camera_is_given_as_intrinsics_as_a_field_of_view_or_as_a_calibratio
     # relative to the config's directory, not to where pantilt runs
     config = rig_config({"intrinsics_file": "cams/ost.yaml"}, source=str(tmp_path / "rig.toml"))
     assert config.camera is not None and config.camera.intrinsics == PINCUSHION
-    assert default_config().camera is None or default_config().camera.intrinsics.width > 0  # type: ignore[union-attr]
+    builtin = default_config().camera  # the built-in rig's: 720p, 70° across
+    assert builtin is not None and builtin.intrinsics == Intrinsics.from_hfov(1280, 720, 70 * DEG)
+    assert rig_config({}).camera is None  # no intrinsics: no camera model (pixel lines are refused)
 
 
 @pytest.mark.parametrize(
@@ -564,3 +570,75 @@ def test_the_gains_follow_kalata_and_bad_settings_are_refused() -> None:
             Tracker(geometry, CAM, lambda t: None, **kwargs)  # type: ignore[arg-type,return-value]
     with pytest.raises(InputError, match="no detection yet"):
         Tracker(geometry, CAM, lambda t: None)(0.0)  # type: ignore[arg-type,return-value]
+
+
+# --------------------------------------------------------------------------- the CLI: solve --pixel, track
+
+ROOT = Path(__file__).resolve().parents[1]
+F_BUILTIN = 640.0 / math.tan(35 * DEG)  # the built-in rig's camera: 1280 × 720, 70° across, centred
+
+
+def pantilt(*args: str | Path, stdin: str | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "pantilt", *map(str, args)], input=stdin, capture_output=True,
+                          text=True, timeout=60, cwd=ROOT)
+
+
+def expected_joints(u: float, v: float, pan: float, tilt: float) -> tuple[float, float]:
+    """Joint angles (deg) that look along the built-in camera's pixel (u, v) seen at (pan, tilt), from scipy."""
+    x, y = (u - 639.5) / F_BUILTIN, (v - 359.5) / F_BUILTIN
+    world = camera_rotation(pan * DEG, tilt * DEG).apply(np.array([1.0, -x, -y]) / math.sqrt(1 + x * x + y * y))
+    return math.degrees(math.atan2(world[1], world[0])), math.degrees(math.asin(world[2]))
+
+
+def test_solve_pixel_seen_at_gives_the_joint_angles_that_look_at_it() -> None:
+    done = pantilt("solve", "--pixel", "1279", "360", "--seen-at", "0", "60", "--json")
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    assert (result["pan_deg"], result["tilt_deg"]) == pytest.approx(expected_joints(1279, 360, 0, 60), abs=1e-9)
+    assert len(result["seen_dir"]) == 3
+    lines = "\n".join([
+        '{"pixel": [200, 100], "seen_at_deg": [30, -10]}',
+        '{"pixel": [200, 100]}',
+        '{"bbox": [190, 90, 21, 21], "seen_at_deg": [30, -10]}',
+        '{"pixel": [200, 9000], "seen_at_deg": [30, -10]}',
+        '{"pixel": [200, 100], "seen_at_deg": [30, -10], "range_m": 5}',
+    ])
+    done = pantilt("solve", "--stdin", stdin=lines + "\n")
+    assert done.returncode == 1
+    answers = [json.loads(line) for line in done.stdout.splitlines()]
+    assert [a["line"] for a in answers] == [1, 2, 3, 4, 5]
+    assert (answers[0]["pan_deg"], answers[0]["tilt_deg"]) == pytest.approx(expected_joints(200, 100, 30, -10))
+    assert "seen_at_deg" in answers[1]["error"]
+    assert answers[2]["pan_deg"] == pytest.approx(answers[0]["pan_deg"])  # the box's centre is that pixel
+    assert '"pixel" (200, 9000) is outside' in answers[3]["error"]
+    assert len(answers[4]["seen_point"]) == 3
+    done = pantilt("solve", "--pixel", "100", "100")
+    assert done.returncode == 2 and "--pixel and --seen-at go together" in done.stderr
+
+
+def test_track_follows_pixel_and_bbox_lines_and_answers_bad_ones_with_error_lines(tmp_path: Path) -> None:
+    text = (ROOT / "config" / "sim.toml").read_text(encoding="utf-8")
+    text = text.replace("timing=wire", "timing=instant&clock=manual")  # exact: the manual clock steps the loop
+    config = tmp_path / "rig.toml"
+    config.write_text(text, encoding="utf-8")
+    lines = "\n".join([
+        '{"pixel": [1000, 360], "age_s": 0}',
+        '{"pixel": [5000, 360]}',
+        '{"bbox": [10, 10, -5, 20]}',
+        '{"pixel": [1000, 360], "t": 1000000}',
+        '{"bbox": [900, 300, 201, 121], "id": 3}',
+        '{"pan_deg": 5, "tilt_deg": 0}',
+    ])
+    done = pantilt("track", "--config", config, "--json", stdin=lines + "\n")
+    assert done.returncode == 1, done.stderr
+    answers = [json.loads(line) for line in done.stdout.splitlines()]
+    assert [a["line"] for a in answers] == [1, 2, 3, 4, 5, 6]
+    first, outside, box, future, second, joints = answers
+    assert (first["target_pan_deg"], first["target_tilt_deg"]) == pytest.approx(expected_joints(1000, 360, 0, 0))
+    assert first["tracking"] == "tracking" and first["followed"] is True and len(first["seen_dir"]) == 3
+    assert "outside the 1280×720 image" in outside["error"]
+    assert '"bbox" must have a width' in box["error"]
+    assert "in the future" in future["error"]
+    assert second["id"] == 3 and second["tracking"] == "tracking"
+    assert second["target_pan_deg"] == pytest.approx(first["target_pan_deg"], abs=1.0)  # the same object
+    assert joints["target_pan_deg"] == pytest.approx(5.0) and "tracking" not in joints

@@ -106,8 +106,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = command(
         "track",
         "follow JSON-line targets from stdin ({\"quat\":[w,x,y,z]}, {\"ypr_deg\":[...]}, {\"dir\":[...]}, "
-        "{\"point\":[...]}, {\"pan_deg\":..,\"tilt_deg\":..}, {\"geo\":[lat,lon,h]}); a bad line gets an "
-        "{\"error\": ...} line",
+        "{\"point\":[...]}, {\"pan_deg\":..,\"tilt_deg\":..}, {\"geo\":[lat,lon,h]}), or a detector's "
+        "{\"pixel\":[u,v]} / {\"bbox\":[x,y,w,h]} / {\"lost\":true} lines (with \"t\" or \"age_s\", \"range_m\", "
+        "\"id\"; needs [camera]), followed with prediction; a bad line gets an {\"error\": ...} line",
         _track,
     )
     p.add_argument(
@@ -388,21 +389,52 @@ def _torque(args: argparse.Namespace) -> int:
 
 
 def _track(args: argparse.Namespace) -> int:
-    from pantilt.targets import parse_target_line, target_lines
+    from pantilt.targets import parse_stream_line, target_lines
+    from pantilt.vision import Detection
+    from pantilt.vision.tracker import Observation, Tracker, describe_observation
 
     errors = 0
     line_of: list[int] = []  # the input line of each target handed to the controller, by its index
+    seen: list[Observation | None] = []  # what the tracker made of it (None: a target line)
+    tracker: Tracker | None = None
+
+    def make_tracker(rig: PanTiltController) -> Tracker:
+        config = rig.config
+        assert config.camera is not None  # a pixel line without [camera] is refused by the parser
+        on_lost = None if config.tracking.on_lost == "hold" else config.presets[config.tracking.on_lost].target
+        # The lead: the loop's actuation lag, about one control period from a goal written to the servos there
+        # (tools/benchmarks/vision.py measures it); the detection's own latency is predicted from its capture time.
+        return Tracker(
+            rig.geometry,
+            config.camera.intrinsics,
+            rig.pose_at,
+            lost_after_s=config.tracking.lost_after_s,
+            hold_s=config.tracking.hold_s,
+            on_lost=on_lost,
+            lead_s=1.0 / config.control.rate_hz,
+        )
 
     def targets(rig: PanTiltController) -> Iterator[Any]:
-        nonlocal errors
+        nonlocal errors, tracker
         previous = rig.goal
+        camera = rig.config.camera.intrinsics if rig.config.camera is not None else None
+        rig.loop.cycle()  # one state read: the pose history the first detection is seen through
         for number, line in target_lines(sys.stdin):
             try:
-                target = parse_target_line(line)
-                # Solved here, with continuity from the last target, so that a line that parses but cannot be
-                # solved (a point at the optical centre) gets its error line instead of ending the stream inside
-                # the controller; the controller takes the solved JointTarget as it is.
-                solution = target.solve(rig.geometry, current=previous)
+                item = parse_stream_line(line, camera=camera)
+                if isinstance(item, Detection):
+                    tracker = tracker or make_tracker(rig)
+                    observation = tracker.observe(item, rig.clock.now())
+                    if tracker.state(rig.clock.now()) == "waiting":  # a lost line before any detection
+                        raise InputError("nothing to follow yet: a lost line before any detection")
+                    given: Any = tracker
+                else:
+                    # Solved here, with continuity from the last target, so that a line that parses but cannot
+                    # be solved (a point at the optical centre) gets its error line instead of ending the stream
+                    # inside the controller; the controller takes the solved JointTarget as it is.
+                    solution = item.solve(rig.geometry, current=previous)
+                    previous = (float(solution.pan), float(solution.tilt))
+                    observation, given = None, solution
             except ValueError as exc:
                 errors += 1
                 if args.json:
@@ -410,12 +442,14 @@ def _track(args: argparse.Namespace) -> int:
                 else:
                     print(f"pantilt track: line {number}: {exc}", file=sys.stderr, flush=True)
                 continue
-            previous = (float(solution.pan), float(solution.tilt))
             line_of.append(number)
-            yield solution
+            seen.append(observation)
+            yield given
 
     with _controller(args) as rig, rig.signal_guard():
-        for step in rig.track(targets(rig), rate_hz=args.rate, state_every=1 if args.json else 0):
+        # The pose history needs the state read every cycle when pixels may come (a frame is seen from there).
+        every = 1 if args.json or rig.config.camera is not None else 0
+        for step in rig.track(targets(rig), rate_hz=args.rate, state_every=every):
             if args.json:
                 extra = {
                     "line": line_of[step.index],
@@ -427,6 +461,9 @@ def _track(args: argparse.Namespace) -> int:
                     "clamped": bool(step.solution.clamped),
                     "pointing_error_deg": math.degrees(step.solution.pointing_error),
                 }
+                observation = seen[step.index]
+                if observation is not None:
+                    extra.update(describe_observation(observation))
                 data: dict[str, Any] = step.state.as_dict() if step.state is not None else {"dry_run": rig.dry_run}
                 data.update(extra)
                 print(json.dumps(data), flush=True)

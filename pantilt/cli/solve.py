@@ -25,6 +25,8 @@ if TYPE_CHECKING:
     from pantilt.config import RigConfig
     from pantilt.joint import Joint
     from pantilt.kinematics import JointTarget, PanTiltGeometry
+    from pantilt.targets import Target
+    from pantilt.vision import Intrinsics
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -38,7 +40,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         '{"pan_deg": p, "tilt_deg": t}, optionally with "current_deg": [pan, tilt]; it writes one JSON '
         'line per target line, with its "line" number (a bad line gets {"line": N, "error": ...}); blank lines '
         'and lines starting with # are skipped; it exits 1 if any line failed. {"geo": [lat, lon, h]} (WGS84 '
-        'degrees, metres; "altitude": "msl" or "relative") aims at a place through the config\'s [site]. Without '
+        'degrees, metres; "altitude": "msl" or "relative") aims at a place through the config\'s [site]. A '
+        'detector\'s {"pixel": [u, v], "seen_at_deg": [pan, tilt]} or {"bbox": [x, y, w, h], "seen_at_deg": '
+        '[...]} (optionally "range_m") aims at what the camera saw there, through the config\'s [camera]. Without '
         "--config the geometry is the built-in simulated rig's (camera offset and example site included), as for "
         "the other commands.",
     )
@@ -50,7 +54,20 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     target.add_argument("--dir", nargs=3, metavar=("X", "Y", "Z"), help="world boresight direction")
     target.add_argument("--point", nargs=3, metavar=("X", "Y", "Z"), help="world point to look at, metres")
     add_geo_args(target, p)
+    target.add_argument(
+        "--pixel",
+        nargs=2,
+        metavar=("U", "V"),
+        help="a pixel of the camera's image (OpenCV's: u right, v down), seen with the rig at --seen-at; needs "
+        "the config's [camera]",
+    )
     target.add_argument("--stdin", action="store_true", help="read JSON-line targets from stdin")
+    p.add_argument(
+        "--seen-at",
+        nargs=2,
+        metavar=("PAN_DEG", "TILT_DEG"),
+        help="with --pixel: the rig's joint angles when the frame was captured, degrees",
+    )
     p.add_argument(
         "--current", nargs=2, metavar=("PAN", "TILT"), help="joint angles to move from, degrees (default 0 0)"
     )
@@ -141,17 +158,20 @@ def _human(result: dict[str, Any]) -> str:
 def _solve(args: argparse.Namespace) -> int:
     from pantilt.cli import UsageError
     from pantilt.quaternion import Quaternion
-    from pantilt.targets import DirectionTarget, OrientationTarget, PointTarget, Target, solve_target
+    from pantilt.targets import DirectionTarget, OrientationTarget, PointTarget, solve_target
 
     check_altitude_flag(args)
+    if (args.seen_at is None) != (args.pixel is None):
+        raise UsageError("--pixel and --seen-at go together: the pixel, and the rig's pan and tilt when it was seen")
     geometry, config = _geometry(args)
+    camera = _camera(config)
     joints = (config.pan.joint(), config.tilt.joint()) if config is not None else None
     current = (0.0, 0.0)
     if args.current is not None:
         pan, tilt = finite_floats(args.current, "--current")
         current = (math.radians(pan), math.radians(tilt))
     if args.stdin:
-        return _stream(sys.stdin, sys.stdout, geometry, joints, current, args.strict)
+        return _stream(sys.stdin, sys.stdout, geometry, joints, current, args.strict, camera)
 
     target: Target
     if args.quat is not None:
@@ -170,13 +190,66 @@ def _solve(args: argparse.Namespace) -> int:
         target = DirectionTarget((vx, vy, vz))
     elif args.geo is not None:
         target = geo_target(args)
+    elif args.pixel is not None:
+        target = _pixel_target(args, geometry, camera)
     else:
         px, py, pz = finite_floats(args.point, "--point")
         target = PointTarget((px, py, pz))
     result = _result(solve_target(geometry, target, current=current, strict=args.strict), joints)
     result.update(geo_extra(geometry, target))
+    if args.pixel is not None:
+        result.update(_seen(target))
     print(json.dumps(result) if args.json else _human(result))
     return 0
+
+
+def _camera(config: RigConfig | None) -> Intrinsics | None:
+    from pantilt.config import default_config
+
+    chosen = config or default_config()
+    return chosen.camera.intrinsics if chosen.camera is not None else None
+
+
+def _pixel_target(args: argparse.Namespace, geometry: PanTiltGeometry, camera: Intrinsics | None) -> Target:
+    from pantilt.cli import UsageError
+    from pantilt.vision import Detection
+    from pantilt.vision.tracker import aim_target
+
+    if camera is None:
+        raise UsageError("--pixel needs the camera's intrinsics: a config (--config) with a [camera] table")
+    u, v = finite_floats(args.pixel, "--pixel")
+    pan, tilt = (math.radians(a) for a in finite_floats(args.seen_at, "--seen-at"))
+    try:
+        camera.normalize(u, v, what="--pixel")
+        return aim_target(Detection((u, v)), camera, geometry, pan, tilt)
+    except InputError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _seen(target: Target) -> dict[str, Any]:
+    """What a pixel was seen as, for the answer: ``seen_dir`` (a world direction) or ``seen_point`` (metres)."""
+    return {f"seen_{key}": value for key, value in target.to_data().items()}
+
+
+def _stream_target(line: str, geometry: PanTiltGeometry, camera: Intrinsics | None) -> tuple[Target, dict[str, Any]]:
+    """A stream line's target and what to add to its answer; a detection line is aimed at through its
+    ``seen_at_deg`` (no rig here)."""
+    from pantilt.targets import parse_stream_line
+    from pantilt.vision import Detection
+    from pantilt.vision.tracker import aim_target
+
+    item = parse_stream_line(line, camera=camera)
+    if not isinstance(item, Detection):
+        return item, {}
+    if item.lost:
+        raise InputError("a lost line has nothing to solve (solve has no tracker): give a pixel or a bbox")
+    if item.seen_at is None or camera is None:
+        raise InputError(
+            'a detection line needs "seen_at_deg": [pan, tilt] here: without a rig there is no pose history to '
+            "see it from"
+        )
+    target = aim_target(item, camera, geometry, *item.seen_at)
+    return target, _seen(target)
 
 
 def _stream(
@@ -186,17 +259,18 @@ def _stream(
     joints: tuple[Joint, Joint] | None,
     current: tuple[float, float],
     strict: bool,
+    camera: Intrinsics | None = None,
 ) -> int:
     """One JSON line out per target line in (:func:`pantilt.targets.target_lines`), each with its ``line``;
     continuity carried from each solved line to the next."""
-    from pantilt.targets import parse_target_line, solve_target, target_lines
+    from pantilt.targets import solve_target, target_lines
 
     failed = 0
     for number, line in target_lines(lines):
         try:
-            target = parse_target_line(line)
+            target, seen = _stream_target(line, geometry, camera)
             solved = solve_target(geometry, target, current=current, strict=strict)
-            record = {"line": number, **_result(solved, joints), **geo_extra(geometry, target)}
+            record = {"line": number, **_result(solved, joints), **geo_extra(geometry, target), **seen}
         except ValueError as exc:  # InputError and its leaves (UnreachableTarget, JointLimitError)
             failed += 1
             print(json.dumps({"line": number, "error": f"line {number}: {exc}"}), file=out, flush=True)

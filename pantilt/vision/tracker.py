@@ -48,6 +48,7 @@ __all__ = [
     "PoseLike",
     "Tracker",
     "TrackerState",
+    "aim_target",
     "describe_observation",
     "kalata_beta",
 ]
@@ -285,6 +286,15 @@ class Tracker:
             x = _add(predicted, _scale(r, a))
             v = _add(self._v, _scale(r, b / dt))
         self._x, self._v, self._time = x, v, time
+
+
+def aim_target(
+    detection: Detection, intrinsics: Intrinsics, geometry: PanTiltGeometry, pan: float, tilt: float
+) -> DirectionTarget | PointTarget:
+    """The target one detection asks for, seen with the rig at ``(pan, tilt)`` (radians; ``pantilt solve
+    --pixel ... --seen-at``): a world direction, or with ``range_m`` the world point (parallax exact)."""
+    kind, vector = world_aim(detection, intrinsics, geometry, pan, tilt)
+    return DirectionTarget(vector) if kind == "dir" else PointTarget(vector)
 
 
 def describe_observation(observation: Observation) -> dict[str, Any]:
