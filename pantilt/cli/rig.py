@@ -403,7 +403,8 @@ def _track(args: argparse.Namespace) -> int:
         assert config.camera is not None  # a pixel line without [camera] is refused by the parser
         on_lost = None if config.tracking.on_lost == "hold" else config.presets[config.tracking.on_lost].target
         # The lead: the loop's actuation lag, about one control period from a goal written to the servos there
-        # (tools/benchmarks/vision.py measures it); the detection's own latency is predicted from its capture time.
+        # (tools/benchmarks/vision.py measures it; the period as track() paces it, --rate included); the
+        # detection's own latency is predicted from its capture time.
         return Tracker(
             rig.geometry,
             config.camera.intrinsics,
@@ -411,7 +412,7 @@ def _track(args: argparse.Namespace) -> int:
             lost_after_s=config.tracking.lost_after_s,
             hold_s=config.tracking.hold_s,
             on_lost=on_lost,
-            lead_s=1.0 / config.control.rate_hz,
+            lead_s=rig.loop.period,
         )
 
     def targets(rig: PanTiltController) -> Iterator[Any]:

@@ -29,6 +29,7 @@ Times in seconds of the controller's clock, angles in radians, lengths in metres
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal, Protocol, TypeAlias
@@ -181,6 +182,8 @@ class Tracker:
         self._lost_at: float | None = None  # when a lost line came (None: none since the last detection)
         self._id: str | int | None = None
         self.detections = 0  # detections followed
+        # observe() runs in the caller's thread, __call__ in the loop's: the filter's state changes as one.
+        self._lock = threading.Lock()
 
     # ------------------------------------------------------------------ the state
 
@@ -220,18 +223,23 @@ class Tracker:
         """The target the loop follows at clock time ``t`` (the ``set_path`` function): the prediction to
         ``t + lead_s`` while tracking; the prediction at the moment it was lost while holding; then ``on_lost``
         (or still that hold). InputError before any detection."""
-        state = self.state(t)
-        if state == "lost" and self.on_lost is not None:
-            return self.on_lost
-        if state == "tracking":
-            return self._target(self.estimate(t + self.lead_s))
-        return self._target(self.estimate(self._lost_time() + self.lead_s))
+        with self._lock:
+            state = self.state(t)
+            if state == "lost" and self.on_lost is not None:
+                return self.on_lost
+            if state == "tracking":
+                return self._target(self.estimate(t + self.lead_s))
+            return self._target(self.estimate(self._lost_time() + self.lead_s))
 
     # ------------------------------------------------------------------ detections
 
     def observe(self, detection: Detection, now: float) -> Observation:
         """Take one detection at clock time ``now`` (s). InputError naming the key for a capture time in the future,
         before the last detection followed, or outside the pose history — and nothing changes."""
+        with self._lock:
+            return self._observe(detection, now)
+
+    def _observe(self, detection: Detection, now: float) -> Observation:
         capture = detection.capture_time(now)
         key = '"t"' if detection.t is not None else '"age_s"'
         if capture > now + _FUTURE_SLACK_S:
