@@ -139,6 +139,7 @@ ALLOWED: dict[str, tuple[str, ...]] = {
         "pantilt.config",
         "pantilt.kinematics",
         "pantilt.scenario",
+        "pantilt.vision",
     ),
     # Keyframed sections as joint-space paths: pure planning on the geometry, nothing that moves a rig.
     "pantilt.scenario.paths": ("pantilt.kinematics",),

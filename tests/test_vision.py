@@ -642,3 +642,65 @@ def test_track_follows_pixel_and_bbox_lines_and_answers_bad_ones_with_error_line
     assert second["id"] == 3 and second["tracking"] == "tracking"
     assert second["target_pan_deg"] == pytest.approx(first["target_pan_deg"], abs=1.0)  # the same object
     assert joints["target_pan_deg"] == pytest.approx(5.0) and "tracking" not in joints
+
+
+# --------------------------------------------------------------------------- sim scripts: a synthetic camera
+
+
+def follow_script(follow: dict[str, Any], config: RigConfig | None = None) -> Any:
+    from pantilt.scenario import parse_script
+
+    lines = [{"pan_deg": 0, "tilt_deg": 0}, {"follow": follow, "label": "a ball"}]
+    return parse_script([(i, json.dumps(line)) for i, line in enumerate(lines, start=1)], config or rig_config())
+
+
+def test_a_follow_step_tracks_an_object_the_synthetic_camera_sees_in_closed_loop() -> None:
+    from pantilt.scenario import Runner, Sample
+
+    rig, _ = make_rig("mock")
+    samples: list[Sample] = []
+    said: list[str] = []
+    # a ball rolling across the room 3 m ahead at 1 m/s, seen at 15 fps, 100 ms late, 1 px noise, 10 % dropout
+    script = follow_script({"points": [[0, 3, 2, 0.3], [4, 3, -2, 0.3]], "fps": 15, "latency_s": 0.1,
+                            "noise_px": 1, "dropout": 0.1, "seed": 1})
+    Runner(rig, on_sample=samples.append, say=said.append).run(script)
+    followed = [s for s in samples if s.phase == "follow"]
+    assert followed[-1].time_s - followed[0].time_s == pytest.approx(4.0, abs=0.05)
+    # the trace's pointing error is against where the ball truly is (a point: from the optical centre)
+    last = followed[-1]
+    truth = np.array([3.0, -2.0, 0.3]) - rig.geometry.optical_centre(last.pan_deg * DEG, last.tilt_deg * DEG)
+    assert angle_between(boresight(last.pan_deg * DEG, last.tilt_deg * DEG), truth) == pytest.approx(
+        last.pointing_error_deg * DEG, abs=1e-6)
+    settled = [s.pointing_error_deg for s in followed if s.time_s - followed[0].time_s > 1.0]
+    assert max(settled) < 0.5  # following within half a degree once the filter has its velocity
+    assert any("detections of 61 frames" in line for line in said)
+    rig.close()
+
+
+@pytest.mark.parametrize(
+    ("follow", "words"),
+    [
+        ({"points": [[0, 3, 2, 0.3], [0, 3, -2, 0.3]]}, r"line 2: follow.points\[1\]: t_s must increase"),
+        ({"points": [[0, 3, 2]]}, r"follow.points\[0\] must be \[t_s, x, y, z\]"),
+        ({"dirs": [[0, 0, 0, 0]]}, "zero vector"),
+        ({"points": [[0, 1, 0, 0]], "dirs": [[0, 1, 0, 0]]}, "one"),
+        ({"points": [[0, 1, 0, 0]], "fps": 0}, "follow.fps must be within"),
+        ({"points": [[0, 1, 0, 0]], "dropout": 1}, "follow.dropout must be within"),
+        ({"points": [[0, 1, 0, 0]], "seed": 1.5}, "follow.seed must be an integer"),
+        ({"points": [[0, 1, 0, 0]], "fsp": 15}, "unknown key 'fsp' in follow"),
+        ([[0, 1, 0, 0]], "follow must be an object"),
+    ],
+)
+def test_a_bad_follow_step_is_refused_naming_its_line_before_anything_moves(follow: Any, words: str) -> None:
+    with pytest.raises(InputError, match=words):
+        follow_script(follow)
+
+
+def test_a_follow_step_needs_the_camera_and_stands_alone() -> None:
+    from pantilt.scenario import parse_script
+
+    with pytest.raises(InputError, match=r"line 2: follow needs the camera's intrinsics"):
+        follow_script({"points": [[0, 1, 0, 0]]}, rig_config({}))
+    line = json.dumps({"follow": {"points": [[0, 1, 0, 0]]}, "hold_s": 1})
+    with pytest.raises(InputError, match="follow is a step of its own: 'hold_s'"):
+        parse_script([(1, line)], rig_config())

@@ -53,6 +53,11 @@ script: JSON lines, one step each; blank lines and lines starting with # are ski
   A section that needs more than the axes' max speed or acceleration, or swings past a limit, is
   refused before anything moves, naming its lines. Presets and park are moves only.
     "label": "TEXT"                 names the step in the progress lines
+  {"follow": {"points": [[t_s, x, y, z], ...]}} (or "dirs": world directions) is a step of its own: an
+  object moving in the world (linear between its samples) that a synthetic camera (the config's [camera])
+  sees through the rig's pose at each frame, "fps" (15) a second, "latency_s" (0.1) late, with "noise_px"
+  (0) and "dropout" (0) from "seed" (0); the image tracker follows it in closed loop (phase "follow", the
+  pointing error against where the object truly is).
   A bad line (malformed JSON, NaN, wrong counts, a zero vector or quaternion, an unknown key or preset,
   t_s not increasing) stops the command with its line number, exit status 2, before anything moves.
 """

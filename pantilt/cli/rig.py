@@ -398,23 +398,6 @@ def _track(args: argparse.Namespace) -> int:
     seen: list[Observation | None] = []  # what the tracker made of it (None: a target line)
     tracker: Tracker | None = None
 
-    def make_tracker(rig: PanTiltController) -> Tracker:
-        config = rig.config
-        assert config.camera is not None  # a pixel line without [camera] is refused by the parser
-        on_lost = None if config.tracking.on_lost == "hold" else config.presets[config.tracking.on_lost].target
-        # The lead: the loop's actuation lag, about one control period from a goal written to the servos there
-        # (tools/benchmarks/vision.py measures it; the period as track() paces it, --rate included); the
-        # detection's own latency is predicted from its capture time.
-        return Tracker(
-            rig.geometry,
-            config.camera.intrinsics,
-            rig.pose_at,
-            lost_after_s=config.tracking.lost_after_s,
-            hold_s=config.tracking.hold_s,
-            on_lost=on_lost,
-            lead_s=rig.loop.period,
-        )
-
     def targets(rig: PanTiltController) -> Iterator[Any]:
         nonlocal errors, tracker
         previous = rig.goal
@@ -424,7 +407,11 @@ def _track(args: argparse.Namespace) -> int:
             try:
                 item = parse_stream_line(line, camera=camera)
                 if isinstance(item, Detection):
-                    tracker = tracker or make_tracker(rig)
+                    # The lead: the loop's actuation lag, about one control period from a goal written to the
+                    # servos there (tools/benchmarks/vision.py measures it; the period as track() paces it).
+                    tracker = tracker or Tracker.of_config(
+                        rig.config, rig.geometry, rig.pose_at, lead_s=rig.loop.period
+                    )
                     observation = tracker.observe(item, rig.clock.now())
                     if tracker.state(rig.clock.now()) == "waiting":  # a lost line before any detection
                         raise InputError("nothing to follow yet: a lost line before any detection")

@@ -20,10 +20,12 @@ from __future__ import annotations
 from pantilt.scenario.paths import PATHS, AxisLimits, Cubic, PathSample, SectionPath, clamped_spline, minimum_jerk
 from pantilt.scenario.runner import ARRIVAL_TOLERANCE_DEG, PROGRESS_EVERY_S, Arrival, Runner, Sample, Summary
 from pantilt.scenario.script import (
+    FOLLOW_KEYS,
     MAX_HOLD_S,
     MAX_LABEL,
     MAX_T_S,
     SCRIPT_KEYS,
+    Follow,
     Move,
     Planned,
     PlannedSection,
@@ -40,6 +42,7 @@ from pantilt.scenario.tours import tour_moves, tour_order, tour_rounds
 
 __all__ = [
     "ARRIVAL_TOLERANCE_DEG",
+    "FOLLOW_KEYS",
     "MAX_HOLD_S",
     "MAX_LABEL",
     "MAX_T_S",
@@ -49,6 +52,7 @@ __all__ = [
     "Arrival",
     "AxisLimits",
     "Cubic",
+    "Follow",
     "Move",
     "PathSample",
     "Planned",

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 from pantilt.errors import InputError
 from pantilt.scenario.script import Move, Planned, PlannedSection, Script, Section, Step, plan
-from pantilt.targets import DirectionTarget, JointsTarget, PresetTarget, SolvedTarget, Target
+from pantilt.targets import DirectionTarget, JointsTarget, PointTarget, PresetTarget, SolvedTarget, Target
 
 if TYPE_CHECKING:
     from pantilt.controller import MoveResult, PanTiltController, RigState
@@ -150,7 +150,9 @@ class Runner:
                 first = (part.section if isinstance(part, PlannedSection) else part).steps[0]
             if first.label:
                 self.say(first.label)
-            if isinstance(part, Move):
+            if isinstance(part, Move) and part.step.follow is not None:
+                self.follow(part.step)
+            elif isinstance(part, Move):
                 self.move(part.step, arrive=True)
             else:
                 self.track(part)
@@ -280,6 +282,81 @@ class Runner:
             summary.long_way_round += 1
         else:
             summary.forced_long_way += 1
+
+    # -- following what a synthetic camera sees
+
+    def follow(self, step: Step) -> None:
+        """A ``"follow"`` step: move to the object's first place; then, for the object path's duration, a
+        synthetic camera sees it through the rig's pose at each capture instant (the loop's pose history), its
+        frames reach the image tracker ``latency_s`` later, and the loop follows the tracker's prediction. The
+        samples' pointing error is against where the object truly is."""
+        from pantilt.vision.synthetic import SyntheticCamera
+        from pantilt.vision.tracker import Tracker
+
+        follow, camera_config = step.follow, self.config.camera
+        assert follow is not None
+        if camera_config is None:
+            raise InputError(f"{self.unit} {step.line}: follow needs the camera's intrinsics: add [camera]")
+        rig, path = self.rig, follow.path
+        self.move(step)  # to the object's first place
+        rig.loop.cycle()  # one state read: the pose history the first frame is seen from
+        tracker = Tracker.of_config(self.config, self.geometry, rig.pose_at, lead_s=self.period)
+        camera = SyntheticCamera(
+            camera_config.intrinsics,
+            self.geometry,
+            rig.pose_at,
+            fps=follow.fps,
+            latency_s=follow.latency_s,
+            noise_px=follow.noise_px,
+            dropout=follow.dropout,
+            seed=follow.seed,
+        )
+        start = self.now()
+        frames = camera.frame_times(start, path.duration_s)
+        pending: list[tuple[float, Any]] = []  # (delivery time, detection), in order
+        delivered = 0
+
+        def truth(t: float) -> Target:
+            where = path.at(t - start)
+            return PointTarget(where) if path.kind == "point" else DirectionTarget(where)
+
+        def feed() -> Iterator[object]:
+            nonlocal delivered
+            slot, end = start, start + path.duration_s
+            while slot <= end + 1e-9:
+                while True:  # the camera's events up to this slot, in time order
+                    due = min(frames[0] if frames else math.inf, pending[0][0] if pending else math.inf)
+                    if due > slot:
+                        break
+                    self.pace_until(due)
+                    if frames and due == frames[0]:
+                        frames.pop(0)
+                        seen = camera.capture(path, start, due)
+                        if seen is not None:
+                            pending.append((due + camera.latency_s, seen))
+                    else:
+                        tracker.observe(pending.pop(0)[1], self.now())
+                        delivered += 1
+                self.pace_until(slot)
+                # Until the first frame arrives the rig holds on the object's first place.
+                yield tracker if tracker.state(self.now()) != "waiting" else step.target
+                slot += self.period
+
+        summary = self.summary
+        summary.sections += 1
+        worst, count = 0.0, 0
+        for tracked in rig.track(feed(), state_every=1):
+            count += 1
+            state = tracked.state if tracked.state is not None else rig.state()
+            error = self.record(state, step.line, "follow", truth(state.time_s))
+            worst = max(worst, error)
+            if error > summary.max_tracking_error:
+                summary.max_tracking_error, summary.tracking_error_line = error, step.line
+        summary.tracked += count
+        self.say(
+            f"  {self.unit} {step.line:>3}  followed for {path.duration_s:.2f} s: {delivered} detections of "
+            f"{len(camera.frame_times(start, path.duration_s))} frames, max pointing error {worst:.3f}°"
+        )
 
     # -- tracking
 

@@ -10,7 +10,13 @@ form of :mod:`pantilt.targets` (and ``{"preset": NAME}`` / ``{"park": true}``), 
   line), along a joint-space path planned through them (:mod:`pantilt.scenario.paths`: a clamped cubic spline,
   or with ``"path": "great_circle"`` on a keyframe the boresight's great circle from it to the next). Presets and
   park are moves only;
-- ``"label": "TEXT"``: names the step in the progress lines.
+- ``"label": "TEXT"``: names the step in the progress lines;
+- ``"follow": {...}`` (a step of its own, with a label at most): a **closed-loop tracking** of an object moving in
+  the world, seen by a synthetic camera (:mod:`pantilt.vision.synthetic`) and followed by the image tracker —
+  ``"points": [[t_s, x, y, z], ...]`` (world metres) or ``"dirs": [[t_s, x, y, z], ...]`` (world directions),
+  linear between the samples, with the camera's ``"fps"`` (default 15), ``"latency_s"`` (0.1), ``"noise_px"``
+  (0), ``"dropout"`` (0: a probability) and ``"seed"`` (0); the camera model is the config's ``[camera]``. The rig
+  first moves to the object's first place.
 
 Every line is checked, every target solved once with continuity and every section's path checked against the
 axes' limits before anything moves (:func:`plan`): a bad line is an InputError ``line N: ...``, a section the
@@ -29,15 +35,18 @@ from typing import TYPE_CHECKING, Any
 from pantilt._validate import describe, real
 from pantilt.errors import InputError
 from pantilt.scenario.paths import PATHS, AxisLimits, PathKind, SectionPath, minimum_jerk
-from pantilt.targets import FORM_KEYS, NAMED_KEYS, PresetTarget, Target, parse_target
+from pantilt.targets import FORM_KEYS, NAMED_KEYS, DirectionTarget, PointTarget, PresetTarget, Target, parse_target
+from pantilt.vision.synthetic import ObjectPath
 
 if TYPE_CHECKING:
     from pantilt.config import RigConfig
     from pantilt.kinematics import JointTarget, PanTiltGeometry
 
 __all__ = [
+    "FOLLOW_KEYS",
     "MAX_HOLD_S",
     "SCRIPT_KEYS",
+    "Follow",
     "Move",
     "Planned",
     "PlannedSection",
@@ -52,7 +61,23 @@ __all__ = [
 ]
 
 #: The keys of a script line besides the target's own.
-SCRIPT_KEYS = ("hold_s", "t_s", "label", "path", "speed")
+SCRIPT_KEYS = ("hold_s", "t_s", "label", "path", "speed", "follow")
+#: The keys of a ``"follow"`` step's object.
+FOLLOW_KEYS = ("points", "dirs", "fps", "latency_s", "noise_px", "dropout", "seed")
+MAX_FOLLOW_SAMPLES = 100_000
+
+
+@dataclass(frozen=True, slots=True)
+class Follow:
+    """A ``"follow"`` step: the object's path, and the synthetic camera's frame rate (Hz), latency (s), pixel
+    noise (px, Gaussian σ), dropout (a probability) and seed."""
+
+    path: ObjectPath
+    fps: float = 15.0
+    latency_s: float = 0.1
+    noise_px: float = 0.0
+    dropout: float = 0.0
+    seed: int = 0
 MAX_HOLD_S = 3600.0
 #: The latest ``t_s`` a tracked line may have (a day): beyond that a script is a typo, not a plan.
 MAX_T_S = 86400.0
@@ -72,6 +97,7 @@ class Step:
     label: str | None = None
     path: PathKind = "joint"
     speed: float = 1.0
+    follow: Follow | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -150,6 +176,16 @@ def _parse_step(number: int, text: str, config: RigConfig) -> Step:
     label = data.get("label")
     if label is not None and (not isinstance(label, str) or len(label) > MAX_LABEL):
         raise ValueError(f"label must be a string of at most {MAX_LABEL} characters")
+    if "follow" in data:
+        others = [k for k in data if k not in ("follow", "label")]
+        if others:
+            raise ValueError(f"follow is a step of its own: {others[0]!r} does not go with it (a label may)")
+        if config.camera is None:
+            raise ValueError("follow needs the camera's intrinsics: add a [camera] table to the rig config")
+        follow = _parse_follow(data["follow"])
+        first = follow.path.positions[0]
+        target: Target = PointTarget(first) if follow.path.kind == "point" else DirectionTarget(first)
+        return Step(number, target, label=label, follow=follow)
     t_s = None
     if "t_s" in data:
         t_s = _finite_number(data["t_s"], "t_s")
@@ -189,6 +225,50 @@ def _parse_step(number: int, text: str, config: RigConfig) -> Step:
         which = "park" if target.park else "preset"
         raise ValueError(f"{which} is a move: it cannot be part of a tracked section (t_s)")
     return Step(number, target, t_s, hold_s, label, path, speed)
+
+
+def _parse_follow(data: Any) -> Follow:
+    """A ``"follow"`` object → :class:`Follow`; ValueError naming the key."""
+    if not isinstance(data, dict):
+        raise ValueError('follow must be an object: {"points": [[t_s, x, y, z], ...], "fps": 15, ...}')
+    unknown = [k for k in data if k not in FOLLOW_KEYS]
+    if unknown:
+        raise ValueError(f"unknown key {unknown[0]!r} in follow (keys: {', '.join(FOLLOW_KEYS)})")
+    kinds = [k for k in ("points", "dirs") if k in data]
+    if len(kinds) != 1:
+        raise ValueError('follow needs the object\'s path: "points" (world metres) or "dirs" (directions), one')
+    samples = data[kinds[0]]
+    if not isinstance(samples, list) or not 1 <= len(samples) <= MAX_FOLLOW_SAMPLES:
+        raise ValueError(f'follow.{kinds[0]} must be a list of [t_s, x, y, z] (1 to {MAX_FOLLOW_SAMPLES})')
+    times: list[float] = []
+    positions: list[tuple[float, float, float]] = []
+    for i, sample in enumerate(samples):
+        if not isinstance(sample, list) or len(sample) != 4:
+            raise ValueError(f"follow.{kinds[0]}[{i}] must be [t_s, x, y, z], got {_shown(sample)}")
+        t, x, y, z = (_finite_number(v, f"follow.{kinds[0]}[{i}]") for v in sample)
+        if not 0.0 <= t <= MAX_T_S or (times and t <= times[-1]):
+            raise ValueError(f"follow.{kinds[0]}[{i}]: t_s must increase, within 0 .. {MAX_T_S:g} s, got {t:g}")
+        times.append(t)
+        positions.append((x, y, z))
+    settings: dict[str, Any] = {}
+    for key, low, high in (("fps", 0.0, 1000.0), ("latency_s", 0.0, 10.0), ("noise_px", 0.0, 1000.0),
+                           ("dropout", 0.0, 1.0)):
+        if key in data:
+            value = _finite_number(data[key], f"follow.{key}")
+            if not low <= value <= high or (key == "fps" and value == 0.0) or (key == "dropout" and value == 1.0):
+                raise ValueError(f"follow.{key} must be within {low:g} .. {high:g}, got {value:g}")
+            settings[key] = value
+    if "seed" in data:
+        seed = data["seed"]
+        if isinstance(seed, bool) or not isinstance(seed, int):
+            raise ValueError(f"follow.seed must be an integer, got {_shown(seed)}")
+        settings["seed"] = seed
+    kind: Any = "point" if kinds[0] == "points" else "dir"
+    try:
+        path = ObjectPath(kind, tuple(times), tuple(positions))
+    except InputError as exc:
+        raise ValueError(f"follow.{kinds[0]}: {exc}") from None
+    return Follow(path, **settings)
 
 
 def _shown(value: Any) -> str:

@@ -39,6 +39,7 @@ from pantilt.targets import DirectionTarget, PointTarget
 from pantilt.vision.detection import Detection, world_aim
 
 if TYPE_CHECKING:
+    from pantilt.config import RigConfig
     from pantilt.kinematics import PanTiltGeometry
     from pantilt.targets import Target
     from pantilt.vision.intrinsics import Intrinsics
@@ -184,6 +185,35 @@ class Tracker:
         self.detections = 0  # detections followed
         # observe() runs in the caller's thread, __call__ in the loop's: the filter's state changes as one.
         self._lock = threading.Lock()
+
+    @classmethod
+    def of_config(
+        cls,
+        config: RigConfig,
+        geometry: PanTiltGeometry,
+        pose_at: Callable[[float], PoseLike],
+        *,
+        lead_s: float,
+        **gains: Any,
+    ) -> Tracker:
+        """The tracker of a rig config on ``geometry`` (the rig's): its ``[camera]`` intrinsics and ``[tracking]``
+        (``on_lost`` a preset's name: that preset's target). ``lead_s``: the loop's actuation lag (about one
+        control period); ``gains``: ``alpha``, ``beta``, ``predict`` as the constructor takes them. InputError
+        without ``[camera]``."""
+        if config.camera is None:
+            raise InputError("following pixels needs the camera's intrinsics: add a [camera] table to the config")
+        tracking = config.tracking
+        on_lost = None if tracking.on_lost == "hold" else config.presets[tracking.on_lost].target
+        return cls(
+            geometry,
+            config.camera.intrinsics,
+            pose_at,
+            lost_after_s=tracking.lost_after_s,
+            hold_s=tracking.hold_s,
+            on_lost=on_lost,
+            lead_s=lead_s,
+            **gains,
+        )
 
     # ------------------------------------------------------------------ the state
 
