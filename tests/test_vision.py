@@ -704,3 +704,76 @@ def test_a_follow_step_needs_the_camera_and_stands_alone() -> None:
     line = json.dumps({"follow": {"points": [[0, 1, 0, 0]]}, "hold_s": 1})
     with pytest.raises(InputError, match="follow is a step of its own: 'hold_s'"):
         parse_script([(1, line)], rig_config())
+
+
+# --------------------------------------------------------------------------- the filter itself
+
+
+class StillPose:
+    """A rig that does not move: its pose at any time (the filter's tests need no loop)."""
+
+    def __init__(self, pan: float = 0.0, tilt: float = 0.0) -> None:
+        self.pan, self.tilt = pan, tilt
+
+    def __call__(self, t: float) -> StillPose:
+        return self
+
+
+@pytest.mark.parametrize(
+    ("elevation_deg", "aheads", "within_deg"), [(0.0, (0.0, 0.1, 0.3), 1e-6), (5.0, (0.0, 0.1), 0.02)]
+)
+def test_the_filter_locks_on_a_constant_turn_and_predicts_it(
+    elevation_deg: float, aheads: tuple[float, ...], within_deg: float
+) -> None:
+    # An object turning about the vertical at 20 °/s, seen exactly at 15 fps by a still rig (the truth from scipy's
+    # Rotation). On the horizon it moves on a great circle, the filter's constant velocity on the sphere: it locks
+    # on exactly. Above the horizon it moves on a small circle (a turn, not a constant velocity): the filter trails
+    # it by a bias growing with the prediction: at 5° up 0.004° now, 0.014° a latency and a period ahead (0.1 s:
+    # below a servo tick, 0.088°), 0.05° 0.3 s ahead.
+    geometry = default_config().geometry()
+    tracker = Tracker(geometry, CAM, StillPose(), lost_after_s=1.0)
+    rate = 20 * DEG
+
+    def truth(t: float) -> np.ndarray:
+        return Rotation.from_euler("ZY", [-25 * DEG + rate * t, -elevation_deg * DEG]).apply([1.0, 0.0, 0.0])
+
+    for k in range(38):  # 2.5 s, from 25° right to 25° left
+        t = k / 15.0
+        u, v = seen_pixel(CAM, 0.0, 0.0, truth(t))
+        tracker.observe(Detection((u, v), t=t), t)
+    t = 37 / 15.0
+    for ahead in aheads:
+        assert angle_between(np.asarray(tracker.estimate(t + ahead)), truth(t + ahead)) < within_deg * DEG
+    assert np.asarray(tracker(t).vector) == pytest.approx(tracker.estimate(t), abs=1e-15)  # type: ignore[union-attr]
+
+
+def test_the_filter_with_a_range_tracks_a_point_moving_at_constant_velocity() -> None:
+    geometry = default_config().geometry()
+    tracker = Tracker(geometry, CAM, StillPose(), lost_after_s=1.0)
+    start, velocity = np.array([4.0, 1.0, 0.5]), np.array([0.0, -1.0, 0.1])  # m, m/s
+    centre = geometry.optical_centre(0.0, 0.0)  # the camera 3 cm ahead and 2 cm above the axes
+    for k in range(45):
+        t = k / 15.0
+        point = start + velocity * t
+        u, v = seen_pixel(CAM, 0.0, 0.0, point - centre)
+        tracker.observe(Detection((u, v), t=t, range_m=float(np.linalg.norm(point - centre))), t)
+    t = 44 / 15.0
+    assert np.asarray(tracker.estimate(t + 0.2)) == pytest.approx(start + velocity * (t + 0.2), abs=1e-6)
+    assert isinstance(tracker(t), PointTarget)
+
+
+def test_without_prediction_the_target_is_the_last_frame_as_it_was_seen() -> None:
+    geometry = default_config().geometry()
+    tracker = Tracker(geometry, CAM, StillPose(), predict=False, lead_s=0.5)
+    assert (tracker.alpha, tracker.beta, tracker.lead_s) == (1.0, 0.0, 0.0)
+    tracker.observe(Detection((700.0, 300.0), t=0.0), 0.0)
+    tracker.observe(Detection((760.0, 300.0), t=0.1), 0.1)
+    seen = camera_rotation(0.0, 0.0).apply(np.array(CAM.ray(760.0, 300.0)))
+    assert np.asarray(tracker.estimate(0.3)) == pytest.approx(seen, abs=1e-12)  # no velocity, no lead
+
+
+def test_parse_target_says_a_detection_needs_the_stream_parser() -> None:
+    from pantilt.targets import parse_target
+
+    with pytest.raises(InputError, match=r"a detection \(pixel, bbox or lost\) is not a target by itself"):
+        parse_target({"pixel": [1, 2]})

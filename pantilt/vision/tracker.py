@@ -11,6 +11,11 @@ it:
   rotation ``r`` from the prediction to ``z``: ``d ← rot(α r) d``, ``ω ← ω + β r / Δt``;
 - a point is a position and a velocity (m, m/s), the same law, linear.
 
+Constant velocity on the sphere is a great circle: an object on a great circle (a crossing at the horizon, any
+straight line far away seen through the centre) is predicted exactly; one turning about the vertical above the
+horizon moves on a small circle, which the filter trails by a bias growing with the curvature and the
+prediction — 0.014° at 5° up and 20 °/s, 0.1 s ahead (tests/test_vision.py), below one servo tick.
+
 The target asked of the loop at clock time ``t`` (:meth:`Tracker.__call__`, the ``set_path`` function) is the
 estimate predicted to ``t + lead_s``: the filter's state is at the last capture time, so the prediction covers
 the detection latency (capture to now) by itself, and ``lead_s`` is the loop's actuation lag (goal written to
