@@ -548,13 +548,15 @@ def test_one_object_is_followed_by_its_id_until_it_is_lost() -> None:
 def test_capture_times_in_the_future_out_of_order_or_older_than_the_history_are_refused() -> None:
     rig, _ = make_rig("mock")
     rig.run_for(0.5)
-    tracker = Tracker(rig.geometry, CAM, rig.pose_at)
+    tracker = Tracker(rig.geometry, CAM, rig.pose_at, lost_after_s=0.4)
     now = rig.clock.now()
     with pytest.raises(InputError, match=r'"t": the capture time .* is in the future'):
         tracker.observe(Detection((640.0, 360.0), t=now + 0.5), now)
     with pytest.raises(InputError, match=r'"t": .* is older than the pose history'):
         tracker.observe(Detection((640.0, 360.0), t=now - 60.0), now)
     assert tracker.state(now) == "waiting"  # nothing taken
+    stale = tracker.observe(Detection((640.0, 360.0), age_s=0.45), now)  # older than lost_after_s (0.4 s)
+    assert not stale.followed and stale.state == "waiting"
     tracker.observe(Detection((640.0, 360.0), age_s=0.05), now)
     with pytest.raises(InputError, match=r'"age_s": .* before the last detection'):
         tracker.observe(Detection((640.0, 360.0), age_s=0.2), now)

@@ -407,6 +407,11 @@ def _track(args: argparse.Namespace) -> int:
             try:
                 item = parse_stream_line(line, camera=camera)
                 if isinstance(item, Detection):
+                    latest = rig.loop.latest_state()
+                    if latest is None or rig.clock.now() - latest.time_s > rig.loop.period:
+                        # No cycle ran meanwhile (nothing followed yet, or only refused lines): the history is
+                        # brought up to now, so that a frame of a rig at rest is seen from where it rests.
+                        rig.loop.cycle()
                     # The lead: the loop's actuation lag, about one control period from a goal written to the
                     # servos there (tools/benchmarks/vision.py measures it; the period as track() paces it).
                     tracker = tracker or Tracker.of_config(

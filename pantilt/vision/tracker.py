@@ -91,8 +91,9 @@ class PoseLike(Protocol):
 class Observation:
     """What :meth:`Tracker.observe` made of a detection: its capture ``time`` (s), the ``kind`` of aim
     (``"dir"``, ``"point"``; None for a lost line), the measured world ``vector`` (a unit direction, or a point in
-    metres), whether the tracker ``followed`` it (False: another object's id), the ``id`` followed, and the
-    tracker's ``state`` after it."""
+    metres), whether the tracker ``followed`` it (False: another object's id, or a frame older than
+    ``lost_after_s``, which says nothing about where the object is now), the ``id`` followed, and the tracker's
+    ``state`` after it."""
 
     time: float
     kind: Literal["dir", "point"] | None
@@ -300,6 +301,9 @@ class Tracker:
             except InputError as exc:
                 raise InputError(f"{key}: {exc}") from None
             pan, tilt = pose.pan, pose.tilt
+        if now - capture > self.lost_after_s:
+            # A frame older than the time an object counts as lost says nothing about where it is now.
+            return Observation(capture, None, None, False, self._id, self.state(now))
         kind, vector = world_aim(detection, self.intrinsics, self.geometry, pan, tilt)
         if ident is not None:
             self._id = ident
