@@ -63,7 +63,7 @@ script: JSON lines, one step each; blank lines and lines starting with # are ski
 """
 
 TRACE_HELP = """\
-trace columns: time_s, line, phase (move, hold, track), target, goal_pan_deg, goal_tilt_deg, pan_deg,
+trace columns: time_s, line, phase (move, hold, track, follow), target, goal_pan_deg, goal_tilt_deg, pan_deg,
 tilt_deg, pointing_error_deg, moving. CSV for FILE.csv, JSON lines for FILE.jsonl or FILE.json.
 --plot needs matplotlib: pip install 'pantilt[plot]'.
 --on-arrive CMD runs CMD through the shell after each move has arrived (settled), before its hold, with
@@ -531,7 +531,7 @@ def _plot(path: str, rows: Sequence[dict[str, Any]], title: str) -> None:
     # Shade the tracked stretches, so that transit errors of moves are not mistaken for tracking errors.
     start: float | None = None
     for i, r in enumerate(rows):
-        tracking = r["phase"] == "track"
+        tracking = r["phase"] in ("track", "follow")
         if tracking and start is None:
             start = r["time_s"]
         if start is not None and (not tracking or i == len(rows) - 1):
