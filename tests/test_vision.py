@@ -706,6 +706,9 @@ def test_a_follow_step_needs_the_camera_and_stands_alone() -> None:
     line = json.dumps({"follow": {"points": [[0, 1, 0, 0]]}, "hold_s": 1})
     with pytest.raises(InputError, match="follow is a step of its own: 'hold_s'"):
         parse_script([(1, line)], rig_config())
+    line = json.dumps({"follow": {"points": [[0, 1, 0, 0]]}, "pan_deg": 0, "tilt_deg": 0})
+    with pytest.raises(InputError, match="starts at the object's first place: give no target"):
+        parse_script([(1, line)], rig_config())
 
 
 # --------------------------------------------------------------------------- the filter itself
@@ -779,3 +782,44 @@ def test_parse_target_says_a_detection_needs_the_stream_parser() -> None:
 
     with pytest.raises(InputError, match=r"a detection \(pixel, bbox or lost\) is not a target by itself"):
         parse_target({"pixel": [1, 2]})
+
+
+def test_a_follow_step_replays_a_recorded_detector_output_at_its_frame_times(tmp_path: Path) -> None:
+    from pantilt.scenario import Runner, Sample
+
+    # Frames recorded from a rig that stood at (0°, 0°) (seen_at_deg), 15 a second, of a still object at the
+    # built-in camera's pixel (1000, 300): replayed, the rig turns to that object and stays on it.
+    recorded = tmp_path / "detections.jsonl"
+    recorded.write_text("\n".join(
+        json.dumps({"pixel": [1000, 300], "t": 100.0 + k / 15, "seen_at_deg": [0, 0]}) for k in range(30)
+    ) + "\n# the end\n")
+    rig, bus = make_rig("mock")
+    samples: list[Sample] = []
+    said: list[str] = []
+    script = follow_script({"replay": str(recorded), "latency_s": 0.05})
+    Runner(rig, on_sample=samples.append, say=said.append).run(script)
+    followed = [s for s in samples if s.phase == "follow"]
+    # from the first delivery (0.05 s) to the last (29/15 + 0.05) and lost_after_s (0.5) more
+    assert followed[-1].time_s - followed[0].time_s == pytest.approx(29 / 15 + 0.05 + 0.5, abs=0.03)
+    assert any("30 detections of 30 frames" in line for line in said)
+    pan, tilt = true_joints(rig, bus)
+    assert (math.degrees(pan), math.degrees(tilt)) == pytest.approx(expected_joints(1000, 300, 0, 0), abs=0.1)
+    rig.close()
+
+
+def test_a_bad_replay_is_refused_naming_the_file_and_its_line(tmp_path: Path) -> None:
+    recorded = tmp_path / "detections.jsonl"
+    for text, words in (
+        ('{"pixel": [1000, 300], "t": 1}\n{"pixel": [1000, 300]}\n', r"detections.jsonl line 2: .*capture time \"t\""),
+        ('{"pixel": [1000, 300], "t": 1}\n{"pan_deg": 3, "tilt_deg": 0}\n', "line 2: a replay holds detections"),
+        ('{"pixel": [1000, 300], "t": 2}\n{"pixel": [1000, 300], "t": 1}\n', r"line 2: \"t\" 1 is before"),
+        ('{"pixel": [9000, 300], "t": 2}\n', r'line 1: "pixel" \(9000, 300\) is outside'),
+        ("# nothing\n", "has no detection lines"),
+    ):
+        recorded.write_text(text)
+        with pytest.raises(InputError, match=words):
+            follow_script({"replay": str(recorded)})
+    with pytest.raises(InputError, match="cannot read"):
+        follow_script({"replay": str(tmp_path / "missing.jsonl")})
+    with pytest.raises(InputError, match=r"follow\.fps is the synthetic camera's"):
+        follow_script({"replay": str(recorded), "fps": 30})

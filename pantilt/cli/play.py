@@ -57,7 +57,9 @@ script: JSON lines, one step each; blank lines and lines starting with # are ski
   object moving in the world (linear between its samples) that a synthetic camera (the config's [camera])
   sees through the rig's pose at each frame, "fps" (15) a second, "latency_s" (0.1) late, with "noise_px"
   (0) and "dropout" (0) from "seed" (0); the image tracker follows it in closed loop (phase "follow", the
-  pointing error against where the object truly is).
+  pointing error against where the object truly is). {"follow": {"replay": "FILE"}} replays a detector's
+  recorded lines ({"pixel": ...}, {"bbox": ...}, {"lost": true}, each with its capture time "t") at their
+  times, "latency_s" (0) late; a target on the line (pan_deg + tilt_deg, ...) is where the rig goes first.
   A bad line (malformed JSON, NaN, wrong counts, a zero vector or quaternion, an unknown key or preset,
   t_s not increasing) stops the command with its line number, exit status 2, before anything moves.
 """

@@ -286,10 +286,13 @@ class Runner:
     # -- following what a synthetic camera sees
 
     def follow(self, step: Step) -> None:
-        """A ``"follow"`` step: move to the object's first place; then, for the object path's duration, a
-        synthetic camera sees it through the rig's pose at each capture instant (the loop's pose history), its
-        frames reach the image tracker ``latency_s`` later, and the loop follows the tracker's prediction. The
-        samples' pointing error is against where the object truly is."""
+        """A ``"follow"`` step: move to the object's first place (a replay: to the step's target, if it has one);
+        then a synthetic camera sees the object through the rig's pose at each capture instant (the loop's pose
+        history) — or the recorded detections come at their times — the frames reach the image tracker
+        ``latency_s`` later, and the loop follows the tracker's prediction. The samples' pointing error is against
+        where the object truly is (a replay: against the tracker's target, the following error)."""
+        import dataclasses
+
         from pantilt.vision.synthetic import SyntheticCamera
         from pantilt.vision.tracker import Tracker
 
@@ -298,8 +301,10 @@ class Runner:
         if camera_config is None:
             raise InputError(f"{self.unit} {step.line}: follow needs the camera's intrinsics: add [camera]")
         rig, path = self.rig, follow.path
-        self.move(step)  # to the object's first place
+        if follow.go_first:
+            self.move(step)  # to the object's first place, or where the replay was recorded from
         rig.loop.cycle()  # one state read: the pose history the first frame is seen from
+        here = JointsTarget(self.last.pan, self.last.tilt)
         tracker = Tracker.of_config(self.config, self.geometry, rig.pose_at, lead_s=self.period)
         camera = SyntheticCamera(
             camera_config.intrinsics,
@@ -312,34 +317,45 @@ class Runner:
             seed=follow.seed,
         )
         start = self.now()
-        frames = camera.frame_times(start, path.duration_s)
-        pending: list[tuple[float, Any]] = []  # (delivery time, detection), in order
+        # The camera's events in time order: ("frame", capture time) or ("seen", a detection to deliver).
+        events: list[tuple[float, str, Any]] = []
+        if path is not None:
+            duration = path.duration_s
+            events = [(t, "frame", None) for t in camera.frame_times(start, duration)]
+        else:
+            events = [
+                (start + float(d.t or 0.0) + follow.latency_s, "seen", dataclasses.replace(d, t=start + (d.t or 0.0)))
+                for d in follow.replay
+            ]
+            duration = events[-1][0] - start + tracker.lost_after_s  # the last frame, then the moment it is lost
+        frames = sum(1 for e in events if e[1] == "frame") or len(events)
         delivered = 0
 
         def truth(t: float) -> Target:
+            if path is None:
+                return tracker(t) if tracker.state(t) != "waiting" else here  # replayed: the following error
             where = path.at(t - start)
             return PointTarget(where) if path.kind == "point" else DirectionTarget(where)
 
         def feed() -> Iterator[object]:
             nonlocal delivered
-            slot, end = start, start + path.duration_s
+            slot, end = start, start + duration
             while slot <= end + 1e-9:
-                while True:  # the camera's events up to this slot, in time order
-                    due = min(frames[0] if frames else math.inf, pending[0][0] if pending else math.inf)
-                    if due > slot:
-                        break
+                while events and events[0][0] <= slot:  # the camera's events up to this slot, in time order
+                    due, kind, payload = events.pop(0)
                     self.pace_until(due)
-                    if frames and due == frames[0]:
-                        frames.pop(0)
-                        seen = camera.capture(path, start, due)
+                    if kind == "frame":
+                        seen = camera.capture(path, start, due) if path is not None else None
                         if seen is not None:
-                            pending.append((due + camera.latency_s, seen))
+                            at = due + camera.latency_s
+                            events.insert(next((i for i, e in enumerate(events) if e[0] > at), len(events)),
+                                          (at, "seen", seen))
                     else:
-                        tracker.observe(pending.pop(0)[1], self.now())
+                        tracker.observe(payload, self.now())
                         delivered += 1
                 self.pace_until(slot)
-                # Until the first frame arrives the rig holds on the object's first place.
-                yield tracker if tracker.state(self.now()) != "waiting" else step.target
+                # Until the first frame arrives the rig holds where it is (the object's first place).
+                yield tracker if tracker.state(self.now()) != "waiting" else (step.target if follow.go_first else here)
                 slot += self.period
 
         summary = self.summary
@@ -354,8 +370,8 @@ class Runner:
                 summary.max_tracking_error, summary.tracking_error_line = error, step.line
         summary.tracked += count
         self.say(
-            f"  {self.unit} {step.line:>3}  followed for {path.duration_s:.2f} s: {delivered} detections of "
-            f"{len(camera.frame_times(start, path.duration_s))} frames, max pointing error {worst:.3f}°"
+            f"  {self.unit} {step.line:>3}  followed for {duration:.2f} s: {delivered} detections of {frames} "
+            f"frames, max pointing error {worst:.3f}°"
         )
 
     # -- tracking

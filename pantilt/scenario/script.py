@@ -16,7 +16,11 @@ form of :mod:`pantilt.targets` (and ``{"preset": NAME}`` / ``{"park": true}``), 
   ``"points": [[t_s, x, y, z], ...]`` (world metres) or ``"dirs": [[t_s, x, y, z], ...]`` (world directions),
   linear between the samples, with the camera's ``"fps"`` (default 15), ``"latency_s"`` (0.1), ``"noise_px"``
   (0), ``"dropout"`` (0: a probability) and ``"seed"`` (0); the camera model is the config's ``[camera]``. The rig
-  first moves to the object's first place.
+  first moves to the object's first place. Or ``"replay": "FILE"``: a detector's recorded output (stream lines
+  ``{"pixel": ...}``, ``{"bbox": ...}``, ``{"lost": true}``, each with its capture time ``"t"``, read by the one
+  stream parser), delivered ``latency_s`` (default 0) after their times (the first line's at the step's start);
+  with a target on the line (``{"follow": {"replay": ...}, "pan_deg": 0, "tilt_deg": 10}``) the rig first goes
+  there (where it was when the frames were recorded), else it starts where it is.
 
 Every line is checked, every target solved once with continuity and every section's path checked against the
 axes' limits before anything moves (:func:`plan`): a bad line is an InputError ``line N: ...``, a section the
@@ -26,21 +30,36 @@ limits cannot follow an InputError ``lines N-M: ...``.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pantilt._validate import describe, real
 from pantilt.errors import InputError
 from pantilt.scenario.paths import PATHS, AxisLimits, PathKind, SectionPath, minimum_jerk
-from pantilt.targets import FORM_KEYS, NAMED_KEYS, DirectionTarget, PointTarget, PresetTarget, Target, parse_target
+from pantilt.targets import (
+    FORM_KEYS,
+    NAMED_KEYS,
+    DirectionTarget,
+    JointsTarget,
+    PointTarget,
+    PresetTarget,
+    Target,
+    parse_stream_line,
+    parse_target,
+    target_lines,
+)
+from pantilt.vision.detection import Detection
 from pantilt.vision.synthetic import ObjectPath
 
 if TYPE_CHECKING:
     from pantilt.config import RigConfig
     from pantilt.kinematics import JointTarget, PanTiltGeometry
+    from pantilt.vision.intrinsics import Intrinsics
 
 __all__ = [
     "FOLLOW_KEYS",
@@ -63,21 +82,24 @@ __all__ = [
 #: The keys of a script line besides the target's own.
 SCRIPT_KEYS = ("hold_s", "t_s", "label", "path", "speed", "follow")
 #: The keys of a ``"follow"`` step's object.
-FOLLOW_KEYS = ("points", "dirs", "fps", "latency_s", "noise_px", "dropout", "seed")
+FOLLOW_KEYS = ("points", "dirs", "replay", "fps", "latency_s", "noise_px", "dropout", "seed")
 MAX_FOLLOW_SAMPLES = 100_000
 
 
 @dataclass(frozen=True, slots=True)
 class Follow:
     """A ``"follow"`` step: the object's path, and the synthetic camera's frame rate (Hz), latency (s), pixel
-    noise (px, Gaussian σ), dropout (a probability) and seed."""
+    noise (px, Gaussian σ), dropout (a probability) and seed; or (``path`` None) the ``replay`` of recorded
+    detections, their ``t`` counted from the first one's, delivered ``latency_s`` after it."""
 
-    path: ObjectPath
+    path: ObjectPath | None
+    replay: tuple[Detection, ...] = ()
     fps: float = 15.0
     latency_s: float = 0.1
     noise_px: float = 0.0
     dropout: float = 0.0
     seed: int = 0
+    go_first: bool = True  # move to the step's target first (False: a replay without one starts where it is)
 MAX_HOLD_S = 3600.0
 #: The latest ``t_s`` a tracked line may have (a day): beyond that a script is a typo, not a plan.
 MAX_T_S = 86400.0
@@ -177,15 +199,24 @@ def _parse_step(number: int, text: str, config: RigConfig) -> Step:
     if label is not None and (not isinstance(label, str) or len(label) > MAX_LABEL):
         raise ValueError(f"label must be a string of at most {MAX_LABEL} characters")
     if "follow" in data:
-        others = [k for k in data if k not in ("follow", "label")]
+        others = [k for k in data if k in SCRIPT_KEYS and k not in ("follow", "label")]
         if others:
             raise ValueError(f"follow is a step of its own: {others[0]!r} does not go with it (a label may)")
         if config.camera is None:
             raise ValueError("follow needs the camera's intrinsics: add a [camera] table to the rig config")
-        follow = _parse_follow(data["follow"])
-        first = follow.path.positions[0]
-        target: Target = PointTarget(first) if follow.path.kind == "point" else DirectionTarget(first)
-        return Step(number, target, label=label, follow=follow)
+        follow = _parse_follow(data["follow"], config.camera.intrinsics)
+        form = {k: v for k, v in data.items() if k not in SCRIPT_KEYS}
+        target: Target | None = None
+        if form:  # where the rig goes first
+            if follow.path is not None:
+                raise ValueError("a follow of points or dirs starts at the object's first place: give no target")
+            target = _target_of(form, config)
+        elif follow.path is not None:
+            first = follow.path.positions[0]
+            target = PointTarget(first) if follow.path.kind == "point" else DirectionTarget(first)
+        if target is None:  # a replay without a target starts where the rig is (the plan solves a stand-in)
+            follow = dataclasses.replace(follow, go_first=False)
+        return Step(number, target if target is not None else _HERE, label=label, follow=follow)
     t_s = None
     if "t_s" in data:
         t_s = _finite_number(data["t_s"], "t_s")
@@ -216,27 +247,74 @@ def _parse_step(number: int, text: str, config: RigConfig) -> Step:
     form = {k: v for k, v in data.items() if k not in SCRIPT_KEYS}
     if not form:
         raise ValueError("no target: give one of quat, ypr_deg, dir, point, pan_deg + tilt_deg, preset or park")
-    presets = {name: preset.target for name, preset in config.presets.items()}
-    try:
-        target = parse_target(form, presets=presets, park=config.control.park.target, source=config.source)
-    except InputError as exc:
-        raise ValueError(str(exc)) from None
+    target = _target_of(form, config)
     if isinstance(target, PresetTarget) and t_s is not None:
         which = "park" if target.park else "preset"
         raise ValueError(f"{which} is a move: it cannot be part of a tracked section (t_s)")
     return Step(number, target, t_s, hold_s, label, path, speed)
 
 
-def _parse_follow(data: Any) -> Follow:
+def _target_of(form: dict[str, Any], config: RigConfig) -> Target:
+    presets = {name: preset.target for name, preset in config.presets.items()}
+    try:
+        return parse_target(form, presets=presets, park=config.control.park.target, source=config.source)
+    except InputError as exc:
+        raise ValueError(str(exc)) from None
+
+
+#: The target of a replay step that names none: the rig starts where it is (the runner does not move it).
+_HERE = JointsTarget(0.0, 0.0)
+
+
+def _read_replay(name: Any, camera: Intrinsics) -> tuple[Detection, ...]:
+    """The detections of a recorded file (the stream forms, each with ``"t"``), their times from the first."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"follow.replay must be the path of a file of detection lines, got {_shown(name)}")
+    try:
+        text = Path(name).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise ValueError(f"follow.replay: cannot read {name}: {reason}") from None
+    found: list[Detection] = []
+    for number, line in target_lines(text.splitlines()):
+        try:
+            item = parse_stream_line(line, camera=camera)
+            if not isinstance(item, Detection):
+                raise InputError("a replay holds detections (pixel, bbox, lost), not targets")
+            if item.t is None:
+                raise InputError('every replayed detection needs its capture time "t" (seconds)')
+            if found and item.t < (found[-1].t or 0.0):
+                raise InputError(f'"t" {item.t:g} is before the line before\'s: frames come in their order')
+        except InputError as exc:
+            raise ValueError(f"follow.replay {name} line {number}: {exc}") from None
+        found.append(item)
+    if not found:
+        raise ValueError(f"follow.replay {name} has no detection lines")
+    t0 = found[0].t or 0.0
+    return tuple(dataclasses.replace(d, t=(d.t or 0.0) - t0) for d in found)
+
+
+def _parse_follow(data: Any, camera: Intrinsics) -> Follow:
     """A ``"follow"`` object → :class:`Follow`; ValueError naming the key."""
     if not isinstance(data, dict):
         raise ValueError('follow must be an object: {"points": [[t_s, x, y, z], ...], "fps": 15, ...}')
     unknown = [k for k in data if k not in FOLLOW_KEYS]
     if unknown:
         raise ValueError(f"unknown key {unknown[0]!r} in follow (keys: {', '.join(FOLLOW_KEYS)})")
-    kinds = [k for k in ("points", "dirs") if k in data]
+    kinds = [k for k in ("points", "dirs", "replay") if k in data]
     if len(kinds) != 1:
-        raise ValueError('follow needs the object\'s path: "points" (world metres) or "dirs" (directions), one')
+        raise ValueError(
+            'follow needs the object\'s path, "points" (world metres) or "dirs" (directions), or a "replay" file: '
+            "one of them"
+        )
+    if kinds[0] == "replay":
+        camera_keys = [k for k in ("fps", "noise_px", "dropout", "seed") if k in data]
+        if camera_keys:
+            raise ValueError(f"follow.{camera_keys[0]} is the synthetic camera's: a replay has its own frames")
+        latency = _finite_number(data.get("latency_s", 0.0), "follow.latency_s")
+        if not 0.0 <= latency <= 10.0:
+            raise ValueError(f"follow.latency_s must be within 0 .. 10, got {latency:g}")
+        return Follow(None, _read_replay(data["replay"], camera), latency_s=latency)
     samples = data[kinds[0]]
     if not isinstance(samples, list) or not 1 <= len(samples) <= MAX_FOLLOW_SAMPLES:
         raise ValueError(f'follow.{kinds[0]} must be a list of [t_s, x, y, z] (1 to {MAX_FOLLOW_SAMPLES})')
