@@ -1005,7 +1005,9 @@ class PanTiltController:
         A target is any kind :func:`pantilt.targets.as_target` takes: a :mod:`pantilt.targets` Target (what
         ``parse_target_line`` gives for a stream line), a Quaternion (world orientation), a JointTarget or a
         ``(pan, tilt)`` pair (joint radians), a config Preset, or a mapping in the stream's JSON form
-        (``{"quat": [w, x, y, z]}``, ``{"dir": [...]}``, ...). Each is solved with continuity from the previous
+        (``{"quat": [w, x, y, z]}``, ``{"dir": [...]}``, ...), or a function of the clock time returning one (a
+        path, as :meth:`set_path` takes, asked every cycle until the next item: an image tracker's prediction).
+        Each is solved with continuity from the previous
         one (a target crossing ±180° turns the short way; a target's own ``current`` overrides that), and its goal
         goes out in one Sync Write of Goal Position, at most ``rate_hz`` times a second (default
         ``control.rate_hz``; a slower stream is followed as it comes) and never faster than the wire carries those
