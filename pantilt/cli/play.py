@@ -53,12 +53,19 @@ script: JSON lines, one step each; blank lines and lines starting with # are ski
   A section that needs more than the axes' max speed or acceleration, or swings past a limit, is
   refused before anything moves, naming its lines. Presets and park are moves only.
     "label": "TEXT"                 names the step in the progress lines
+  {"follow": {"points": [[t_s, x, y, z], ...]}} (or "dirs": world directions) is a step of its own: an
+  object moving in the world (linear between its samples) that a synthetic camera (the config's [camera])
+  sees through the rig's pose at each frame, "fps" (15) a second, "latency_s" (0.1) late, with "noise_px"
+  (0) and "dropout" (0) from "seed" (0); the image tracker follows it in closed loop (phase "follow", the
+  pointing error against where the object truly is). {"follow": {"replay": "FILE"}} replays a detector's
+  recorded lines ({"pixel": ...}, {"bbox": ...}, {"lost": true}, each with its capture time "t") at their
+  times, "latency_s" (0) late; a target on the line (pan_deg + tilt_deg, ...) is where the rig goes first.
   A bad line (malformed JSON, NaN, wrong counts, a zero vector or quaternion, an unknown key or preset,
   t_s not increasing) stops the command with its line number, exit status 2, before anything moves.
 """
 
 TRACE_HELP = """\
-trace columns: time_s, line, phase (move, hold, track), target, goal_pan_deg, goal_tilt_deg, pan_deg,
+trace columns: time_s, line, phase (move, hold, track, follow), target, goal_pan_deg, goal_tilt_deg, pan_deg,
 tilt_deg, pointing_error_deg, moving. CSV for FILE.csv, JSON lines for FILE.jsonl or FILE.json.
 --plot needs matplotlib: pip install 'pantilt[plot]'.
 --on-arrive CMD runs CMD through the shell after each move has arrived (settled), before its hold, with
@@ -526,7 +533,7 @@ def _plot(path: str, rows: Sequence[dict[str, Any]], title: str) -> None:
     # Shade the tracked stretches, so that transit errors of moves are not mistaken for tracking errors.
     start: float | None = None
     for i, r in enumerate(rows):
-        tracking = r["phase"] == "track"
+        tracking = r["phase"] in ("track", "follow")
         if tracking and start is None:
             start = r["time_s"]
         if start is not None and (not tracking or i == len(rows) - 1):
