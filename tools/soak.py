@@ -2,6 +2,7 @@
 """Fault soak: control cycles on the emulator at wire timing, with seeded faults, and checks of what must hold.
 
     python tools/soak.py [--cycles 100000] [--seed N] [--json FILE] [--quick] [...]
+    python tools/soak.py --live [--seconds 60] [--seed N] [--json FILE] [--quick]   (tools/soak_live.py)
 
 One control cycle is one target taken by :meth:`PanTiltController.track` → one Sync Write of both goals → one
 Bulk Read of both servos' state (the tracking block, with the health checks). A cycle that fails (an error after
@@ -1330,11 +1331,46 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--retries", type=int, default=d.retries, help="bus.retries")
     p.add_argument("--on-exit", choices=("hold", "release"), default=d.on_exit, help="safety.on_exit")
     p.add_argument("--watchdog-s", type=float, help="call the run hung after this long (default: from the cycles)")
+    p.add_argument(
+        "--live",
+        action="store_true",
+        help="the live soak instead: the live loop and the MAVLink endpoint, two ground stations contending for "
+        "control and a vehicle's attitude at 50 Hz, on a manual clock (see tools/soak_live.py); needs pymavlink",
+    )
+    p.add_argument("--seconds", type=float, help="--live: seconds of the manual clock (default 60, --quick 15)")
     return p
+
+
+def _main_live(args: argparse.Namespace) -> int:
+    from soak_live import LiveSoakOptions, run_live_soak
+
+    defaults = LiveSoakOptions()
+    seconds = args.seconds if args.seconds is not None else 15.0 if args.quick else defaults.seconds
+    try:
+        opts = LiveSoakOptions(
+            seconds=seconds,
+            seed=args.seed,
+            drop=args.drop,
+            corrupt=args.corrupt,
+            corrupt_instruction=args.corrupt_instruction,
+            retries=args.retries,
+        )
+    except ValueError as exc:
+        print(f"soak.py: {exc}", file=sys.stderr)
+        return 2
+    print(f"live soak: {opts.seconds:g} s of the manual clock, seed {opts.seed}, drop {opts.drop:g}, corrupt "
+          f"{opts.corrupt:g} (status bytes) and {opts.corrupt_instruction:g} (instruction bytes)", flush=True)
+    report = run_live_soak(opts)
+    print(report.format())
+    if args.json:
+        args.json.write_text(json.dumps(report.as_dict(), indent=2, default=str) + "\n")
+    return 0 if report.ok else 1
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.live:
+        return _main_live(args)
     cycles = 10_000 if args.quick and args.cycles == SoakOptions().cycles else args.cycles
     vanish_s = 0.5 if args.quick and args.vanish_s == SoakOptions().vanish_s else args.vanish_s
     try:
