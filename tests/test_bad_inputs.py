@@ -202,6 +202,9 @@ SITE_DEG = (51.477806, -0.001472, 91.9)
 SITE_RAD = (math.radians(SITE_DEG[0]), math.radians(SITE_DEG[1]))
 BELOW = (math.radians(51.486799), math.radians(-0.001472), SITE_DEG[2] - 1000.0)
 NO_SITE = SIM_TOML[: SIM_TOML.index("[site]")] + SIM_TOML[SIM_TOML.index("[presets.home]") :]
+# The built-in rig without its [camera] table (the table ends where the next one begins).
+_CAM = SIM_TOML.index("[camera]")
+NO_CAMERA = SIM_TOML[:_CAM] + SIM_TOML[SIM_TOML.index("\n[", _CAM) + 1 :]
 
 
 def _sited() -> PanTiltGeometry:
@@ -466,6 +469,27 @@ CASES: list[Case] = [
          call=lambda c: _parse('{"geo": [51.5, 0, 0], "altitude": "agl"}'), requires="pantilt.targets"),
     Case("stream-altitude-without-geo", InputError, r'"altitude" goes with "geo"',
          call=lambda c: _parse('{"altitude": "msl"}'), requires="pantilt.targets"),
+    # ---------------------------------------------------------------- targets in the image (issue 14)
+    Case("stream-pixel-far-outside", InputError, r'"pixel" \(5000, 100\) is outside the 1280×720 image',
+         call=lambda c: _parse_image('{"pixel": [5000, 100]}')),
+    Case("stream-pixel-nan", InputError, r'"pixel"\[0\] is nan \(not finite\)',
+         call=lambda c: _parse_image('{"pixel": [NaN, 3]}')),
+    Case("stream-pixel-wrong-length", InputError, r'"pixel" must be a list of 2 numbers',
+         call=lambda c: _parse_image('{"pixel": [640]}')),
+    Case("stream-bbox-negative-width", InputError, r'"bbox" must have a width and a height > 0 .* got -5 × 20',
+         call=lambda c: _parse_image('{"bbox": [10, 10, -5, 20]}')),
+    Case("stream-bbox-anchor-beyond", InputError, r'"anchor" must be fractions of the box from 0 to 1',
+         call=lambda c: _parse_image('{"bbox": [10, 10, 5, 20], "anchor": [2, 0.5]}')),
+    Case("stream-pixel-age-negative", InputError, r'"age_s" must be >= 0 .* a frame from the future',
+         call=lambda c: _parse_image('{"pixel": [640, 360], "age_s": -1}')),
+    Case("stream-pixel-t-and-age", InputError, r'give the capture time as "t" or as "age_s", not both',
+         call=lambda c: _parse_image('{"pixel": [640, 360], "age_s": 0.1, "t": 3}')),
+    Case("stream-pixel-negative-range", InputError, r'"range_m" must be a distance in metres, > 0',
+         call=lambda c: _parse_image('{"pixel": [640, 360], "range_m": -1}')),
+    Case("stream-pixel-id-a-list", InputError, r'"id" must be a string or an integer',
+         call=lambda c: _parse_image('{"pixel": [640, 360], "id": [1]}')),
+    Case("stream-pixel-without-camera", InputError, r'a "pixel" line needs the camera\'s intrinsics: add a \[camera\]',
+         call=lambda c: _parse_image('{"pixel": [640, 360]}', camera=False)),
     Case("stream-huge-integer", InputError, r'"dir"\[0\] is too large for a float',
          call=lambda c: _parse('{"dir": [1' + "0" * 400 + ", 0, 0]}"), requires="pantilt.targets"),
     Case("api-controller-huge-integer-joint", InputError, r"pan must be a finite number",
@@ -545,6 +569,24 @@ CASES: list[Case] = [
          argv=with_config(["look-at", "--geo", "51.5", "0", "40"], NO_SITE)),
     Case("cli-track-geo-longitude", 1, r'line 1: \\"geo\\" longitude 200\\u00b0 is beyond',
          argv=argv("track", "--json"), stdin='{"geo": [51.5, 200, 0]}\n', out="stdout"),
+    Case("cli-track-pixel-future-capture", 1, r'line 1: \\"t\\": the capture time 1000000000\.000 s is in the futu',
+         argv=argv("track", "--json"), stdin='{"pixel": [640, 360], "t": 1e9}\n', out="stdout"),
+    Case("cli-track-pixel-older-than-the-history", 1, r'line 1: \\"age_s\\": captured 99 s ago.*older than the pose',
+         argv=argv("track", "--json"), stdin='{"pixel": [640, 360], "age_s": 99}\n', out="stdout"),
+    Case("cli-track-pixel-far-outside", 1, r'line 1: \\"pixel\\" \(5000, 100\) is outside the 1280',
+         argv=argv("track", "--json"), stdin='{"pixel": [5000, 100]}\n', out="stdout"),
+    Case("cli-track-bbox-negative", 1, r'line 1: \\"bbox\\" must have a width and a height > 0',
+         argv=argv("track", "--json"), stdin='{"bbox": [10, 10, 5, -20]}\n', out="stdout"),
+    Case("cli-track-pixel-without-camera", 1, r'line 1: a \\"pixel\\" line needs the camera',
+         argv=with_config(["track", "--json"], NO_CAMERA), stdin='{"pixel": [640, 360]}\n', out="stdout"),
+    Case("cli-solve-pixel-far-outside", 2, r"--pixel \(5000, 0\) is outside the 1280×720 image",
+         argv=argv("solve", "--pixel", "5000", "0", "--seen-at", "0", "0")),
+    Case("cli-solve-pixel-without-seen-at", 2, r"--pixel and --seen-at go together",
+         argv=argv("solve", "--pixel", "100", "100")),
+    Case("cli-solve-pixel-seen-at-nan", 2, r"--seen-at: 'nan' is not a finite number",
+         argv=argv("solve", "--pixel", "100", "100", "--seen-at", "0", "nan")),
+    Case("cli-solve-pixel-without-camera", 2, r"--pixel needs the camera's intrinsics",
+         argv=with_config(["solve", "--pixel", "100", "100", "--seen-at", "0", "0"], NO_CAMERA)),
     Case("cli-calibrate-landmark-without-site", 2, r"has no \[site\]",
          argv=with_config(["calibrate", "--landmark", "gate", "51.5", "0", "40", "--yes"], NO_SITE)),
     Case("cli-calibrate-solve-heading-no-sightings", 2, r"at least two sightings",
@@ -595,6 +637,14 @@ def _parse(line: str) -> object:
     from pantilt.targets import parse_target_line
 
     return parse_target_line(line)
+
+
+def _parse_image(line: str, camera: bool = True) -> object:
+    """A stream line read as ``track`` reads it on the built-in rig (its 1280×720 camera), or on a rig without
+    ``[camera]``."""
+    from pantilt.targets import parse_stream_line
+
+    return parse_stream_line(line, camera=default_config().camera.intrinsics if camera else None)
 
 
 # =========================================================================== recording the emulated wire

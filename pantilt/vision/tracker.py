@@ -299,7 +299,8 @@ class Tracker:
             try:
                 pose = self._pose_at(capture)
             except InputError as exc:
-                raise InputError(f"{key}: {exc}") from None
+                given = f"{detection.age_s:g} s ago, at {capture:.3f} s" if detection.t is None else f"{capture:.3f} s"
+                raise InputError(f"{key}: captured {given}: {exc}") from None
             pan, tilt = pose.pan, pose.tilt
         if now - capture > self.lost_after_s:
             # A frame older than the time an object counts as lost says nothing about where it is now.
