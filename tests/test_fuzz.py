@@ -738,9 +738,9 @@ def test_driver_decodes_any_status_error_byte_into_the_error_tree(protocol: int)
 
 
 _SIM_TEXT = (REPO / "pantilt" / "data" / "sim.toml").read_text(encoding="utf-8")
-# The built-in rig with the round's other tables filled in (landmarks; a geo preset; a random tour), so that their
-# lines get mutated too.
-_SIM_WITH_EVERYTHING = _SIM_TEXT + """
+# The built-in rig with the round's other tables filled in (landmarks; a geo preset; a random tour; tracking; a
+# camera given by its intrinsics and distortion), so that their lines get mutated too.
+_SIM_WITH_EVERYTHING = (_SIM_TEXT + """
 [landmarks.mast]
 geo = [51.4869, -0.0015, 120.0]
 pan_deg = 12.5
@@ -760,7 +760,13 @@ steps = [{ preset = "tower", dwell_s = 2.0 }, { pan_deg = 30, tilt_deg = 0, dwel
 repeat = "forever"
 order = "random"
 seed = 3
-"""
+
+[tracking]
+lost_after_s = 0.5
+hold_s = 2.0
+on_lost = "home"
+""").replace("hfov_deg = 70.0", "fx_px = 900.0\nfy_px = 901.0\ncx_px = 640.5\ncy_px = 359.0\n"
+            "distortion = [-0.2, 0.05, 0.001, -0.001, 0.0]")
 CONFIG_TEXTS = [_SIM_TEXT, _SIM_WITH_EVERYTHING] + [
     p.read_text(encoding="utf-8") for p in sorted(CONFIG_DIR.glob("*.toml"))
 ]
@@ -804,7 +810,8 @@ def mutated_toml(draw: st.DrawFn) -> str:
         elif kind == "table":
             lines.insert(i, draw(st.sampled_from(["[pan]", "[bogus]", "[presets.x]", "[presets]", "[[pan]]",
                                                   "[control.park]", "[safety]", "[site]", "[landmarks.x]",
-                                                  "[landmarks]", "[tours.x]", "[tours]", "[[tours.x.steps]]"])))
+                                                  "[landmarks]", "[tours.x]", "[tours]", "[[tours.x.steps]]",
+                                                  "[camera]", "[tracking]", "[mavlink]"])))
         if not lines:
             lines = [""]
     return "\n".join(lines)
@@ -934,7 +941,8 @@ json_values = st.recursive(
 )
 target_keys = st.sampled_from(
     ["quat", "quat_xyzw", "ypr_deg", "dir", "point", "pan_deg", "tilt_deg", "pan_rad", "tilt_rad", "current_deg",
-     "preset", "t_s", "Quat", "x", "geo", "altitude"]
+     "preset", "t_s", "Quat", "x", "geo", "altitude", "pixel", "bbox", "anchor", "lost", "age_s", "t", "range_m",
+     "id", "seen_at_deg"]
 )
 
 
@@ -943,7 +951,8 @@ def target_objects(draw: st.DrawFn) -> dict[str, Any]:
     obj: dict[str, Any] = {}
     for key in draw(st.lists(target_keys, min_size=0, max_size=3, unique=True)):
         if draw(st.booleans()):
-            size = {"quat": 4, "quat_xyzw": 4, "current_deg": 2}.get(key, 3)  # geo: [lat, lon, h]
+            size = {"quat": 4, "quat_xyzw": 4, "current_deg": 2, "pixel": 2, "bbox": 4, "anchor": 2,
+                    "seen_at_deg": 2}.get(key, 3)  # geo: [lat, lon, h]
             obj[key] = draw(st.lists(json_numbers, min_size=size - 1, max_size=size + 1))
         else:
             obj[key] = draw(json_values)
@@ -961,6 +970,14 @@ VALID_LINES = [
     '{"geo": [51.4869, -0.0015, 120.0]}',
     '{"geo": [51.478, 0.01, 30.0], "altitude": "msl"}',
     '{"geo": [51.4778, -0.0010, 5.0], "altitude": "relative"}',
+]
+#: Detections in the built-in rig's 1280×720 image (issue 14): read by the stream parser with its camera.
+DETECTION_LINES = [
+    '{"pixel": [640, 360]}',
+    '{"pixel": [1279, 0], "age_s": 0.1, "id": 3}',
+    '{"bbox": [100, 50, 40, 80], "anchor": [0.5, 0.2], "range_m": 12.5}',
+    '{"pixel": [10, 700], "seen_at_deg": [30, -10]}',
+    '{"lost": true}',
 ]
 
 
@@ -1016,6 +1033,38 @@ def test_stream_lines_parse_into_targets_or_input_errors(line: str, which: int, 
     except InputError:
         return  # unreachable (strict), or a point at the optical centre
     _check_target(result, geometry)
+
+
+@st.composite
+def detection_lines(draw: st.DrawFn) -> str:
+    kind = draw(st.sampled_from(["object", "mutated"]))
+    if kind == "object":
+        obj = draw(target_objects())
+        obj.setdefault(draw(st.sampled_from(["pixel", "bbox", "lost"])), draw(json_values))
+        return json.dumps(obj)
+    line = draw(st.sampled_from(DETECTION_LINES))
+    return mutate(line.encode(), draw(mutations(max_ops=2))).decode("utf-8", errors="replace")
+
+
+@fuzz(300)
+@given(detection_lines(), st.floats(-3.0, 3.0), st.floats(-1.5, 1.5))
+def test_detection_lines_parse_into_detections_or_input_errors(line: str, pan: float, tilt: float) -> None:
+    from pantilt.targets import parse_stream_line
+    from pantilt.vision.detection import Detection, world_aim
+
+    config = default_config()
+    camera, geometry = config.camera.intrinsics, config.geometry()
+    assert camera is not None
+    try:
+        parsed = parse_stream_line(line, camera=camera)
+    except InputError:
+        return
+    if not isinstance(parsed, Detection) or parsed.lost:
+        return
+    kind, vector = world_aim(parsed, camera, geometry, pan, tilt)
+    assert kind in ("dir", "point") and all(math.isfinite(c) for c in vector), (line, vector)
+    if kind == "dir":
+        assert math.isclose(math.hypot(*vector), 1.0, abs_tol=1e-9)  # a unit ray
 
 
 @pytest.mark.parametrize(
