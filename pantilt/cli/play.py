@@ -56,13 +56,20 @@ script: JSON lines, one step each; blank lines and lines starting with # are ski
   On a move with a hold_s, the rig can ride a vehicle meanwhile (a world-frame target held while the base turns,
   as a MAVLink autopilot's earth-frame lock does; the trace's phase is "vehicle"):
     "vehicle": {"ypr_deg": [Y, P, R], "rates_dps": [dY, dP, dR]}   the base's attitude and how fast it changes
+  {"follow": {"points": [[t_s, x, y, z], ...]}} (or "dirs": world directions) is a step of its own: an
+  object moving in the world (linear between its samples) that a synthetic camera (the config's [camera])
+  sees through the rig's pose at each frame, "fps" (15) a second, "latency_s" (0.1) late, with "noise_px"
+  (0) and "dropout" (0) from "seed" (0); the image tracker follows it in closed loop (phase "follow", the
+  pointing error against where the object truly is). {"follow": {"replay": "FILE"}} replays a detector's
+  recorded lines ({"pixel": ...}, {"bbox": ...}, {"lost": true}, each with its capture time "t") at their
+  times, "latency_s" (0) late; a target on the line (pan_deg + tilt_deg, ...) is where the rig goes first.
   A bad line (malformed JSON, NaN, wrong counts, a zero vector or quaternion, an unknown key or preset,
   t_s not increasing) stops the command with its line number, exit status 2, before anything moves.
 """
 
 TRACE_HELP = """\
-trace columns: time_s, line, phase (move, hold, track, vehicle), target, goal_pan_deg, goal_tilt_deg, pan_deg,
-tilt_deg, pointing_error_deg, moving. CSV for FILE.csv, JSON lines for FILE.jsonl or FILE.json.
+trace columns: time_s, line, phase (move, hold, track, follow, vehicle), target, goal_pan_deg, goal_tilt_deg,
+pan_deg, tilt_deg, pointing_error_deg, moving. CSV for FILE.csv, JSON lines for FILE.jsonl or FILE.json.
 --plot needs matplotlib: pip install 'pantilt[plot]'.
 --on-arrive CMD runs CMD through the shell after each move has arrived (settled), before its hold, with
 PANTILT_LINE, PANTILT_COUNT, PANTILT_PAN_DEG, PANTILT_TILT_DEG, PANTILT_TARGET (JSON) and PANTILT_LABEL in
@@ -529,7 +536,7 @@ def _plot(path: str, rows: Sequence[dict[str, Any]], title: str) -> None:
     # Shade the tracked stretches, so that transit errors of moves are not mistaken for tracking errors.
     start: float | None = None
     for i, r in enumerate(rows):
-        tracking = r["phase"] == "track"
+        tracking = r["phase"] in ("track", "follow")
         if tracking and start is None:
             start = r["time_s"]
         if start is not None and (not tracking or i == len(rows) - 1):

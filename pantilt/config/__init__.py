@@ -28,6 +28,7 @@ from pantilt.config.model import (
     BUILTIN_SOURCE,
     NAME_PATTERN,
     BusConfig,
+    CameraConfig,
     ControlConfig,
     JointConfig,
     Landmark,
@@ -40,6 +41,7 @@ from pantilt.config.model import (
     SiteConfig,
     Tour,
     TourStep,
+    TrackingConfig,
 )
 from pantilt.config.parse import (
     default_config,
@@ -55,6 +57,7 @@ __all__ = [
     "BUILTIN_SOURCE",
     "NAME_PATTERN",
     "BusConfig",
+    "CameraConfig",
     "ControlConfig",
     "JointConfig",
     "Landmark",
@@ -67,6 +70,7 @@ __all__ = [
     "SiteConfig",
     "Tour",
     "TourStep",
+    "TrackingConfig",
     "default_config",
     "load_config",
     "loads_config",
