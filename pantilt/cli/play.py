@@ -53,6 +53,9 @@ script: JSON lines, one step each; blank lines and lines starting with # are ski
   A section that needs more than the axes' max speed or acceleration, or swings past a limit, is
   refused before anything moves, naming its lines. Presets and park are moves only.
     "label": "TEXT"                 names the step in the progress lines
+  On a move with a hold_s, the rig can ride a vehicle meanwhile (a world-frame target held while the base turns,
+  as a MAVLink autopilot's earth-frame lock does; the trace's phase is "vehicle"):
+    "vehicle": {"ypr_deg": [Y, P, R], "rates_dps": [dY, dP, dR]}   the base's attitude and how fast it changes
   {"follow": {"points": [[t_s, x, y, z], ...]}} (or "dirs": world directions) is a step of its own: an
   object moving in the world (linear between its samples) that a synthetic camera (the config's [camera])
   sees through the rig's pose at each frame, "fps" (15) a second, "latency_s" (0.1) late, with "noise_px"
@@ -65,8 +68,8 @@ script: JSON lines, one step each; blank lines and lines starting with # are ski
 """
 
 TRACE_HELP = """\
-trace columns: time_s, line, phase (move, hold, track, follow), target, goal_pan_deg, goal_tilt_deg, pan_deg,
-tilt_deg, pointing_error_deg, moving. CSV for FILE.csv, JSON lines for FILE.jsonl or FILE.json.
+trace columns: time_s, line, phase (move, hold, track, follow, vehicle), target, goal_pan_deg, goal_tilt_deg,
+pan_deg, tilt_deg, pointing_error_deg, moving. CSV for FILE.csv, JSON lines for FILE.jsonl or FILE.json.
 --plot needs matplotlib: pip install 'pantilt[plot]'.
 --on-arrive CMD runs CMD through the shell after each move has arrived (settled), before its hold, with
 PANTILT_LINE, PANTILT_COUNT, PANTILT_PAN_DEG, PANTILT_TILT_DEG, PANTILT_TARGET (JSON) and PANTILT_LABEL in
