@@ -36,7 +36,7 @@ import pantilt.sim.urlhandler.protocol_dxlsim as dxlsim_handler
 from pantilt.bus import MockBus
 from pantilt.bus.dynamixel import DynamixelBus
 from pantilt.clock import ManualClock
-from pantilt.config import default_config, load_config, loads_config
+from pantilt.config import default_config, load_config, loads_config, parse_config
 from pantilt.controller import PanTiltController
 from pantilt.errors import (
     ConfigError,
@@ -912,3 +912,152 @@ def test_a_quaternion_rounded_near_unit_is_taken_everywhere(capsys: pytest.Captu
     assert isinstance(target, OrientationTarget) and target.orientation.norm() == pytest.approx(1.0)
     text = (REPO / "config" / "sim.toml").read_text(encoding="utf-8") + f"\n[presets.q]\nquat = {NEAR_UNIT}\n"
     assert loads_config(text, source="<case>").presets["q"].quat == pytest.approx((1.0, 0.0, 0.0, 0.0))
+
+
+# =========================================================================== the MAVLink endpoint (issue 15)
+#
+# A message is not a call that raises: a bad one is refused with the right MAV_RESULT (a command) or ignored and
+# counted by reason (``GimbalEndpoint.stats``), never an exception out of the endpoint. Each case sends one bad
+# message from a ground station on 127.0.0.1 (in control of the gimbal unless the case says otherwise) to the
+# endpoint around the built-in rig on a MockBus and a manual clock, runs 0.2 s of the clock, and asserts the exact
+# count (and the acknowledgement), that the setpoint did not change and that no goal was written.
+
+NAN = math.nan
+
+
+@dataclass(frozen=True)
+class MavCase:
+    """``send(sender, m)`` sends the bad message with pymavlink's ``MAVLink`` sender (``m``: the dialect module);
+    ``counter``/``reason``: the stats entry it must add exactly one to; ``ack``: the COMMAND_ACK result expected
+    (None: no command); ``sender``: which system sends it (``"gcs"``, in control; ``"other"``, a second ground
+    station that is not; ``"raw"``: bytes written on the link); ``signing``: signing on at the endpoint."""
+
+    id: str
+    counter: str
+    reason: str
+    send: Callable[[Any, Any], None]
+    ack: str | None = None
+    sender: str = "gcs"
+    signing: bool = False
+
+
+def _cmd(command: str, *params: float) -> Callable[[Any, Any], None]:
+    def send(s: Any, m: Any) -> None:
+        p = [*params, *([0.0] * (7 - len(params)))]
+        s.command_long_send(1, 154, getattr(m, command), 0, *p)
+
+    return send
+
+
+def _cmd_int(command: str, frame: int, x: int, y: int, z: float) -> Callable[[Any, Any], None]:
+    return lambda s, m: s.command_int_send(1, 154, frame, getattr(m, command), 0, 0, 0, 0, 0, 0, x, y, z)
+
+
+MAV_CASES = [
+    MavCase("mav-nan-quaternion-and-rates", "ignored", "nothing set (all NaN)",
+            lambda s, m: s.gimbal_manager_set_attitude_send(1, 154, 0, 0, [NAN] * 4, NAN, NAN, NAN)),
+    MavCase("mav-zero-quaternion", "ignored", "quaternion not of unit length",
+            lambda s, m: s.gimbal_manager_set_attitude_send(1, 154, 0, 0, [0.0] * 4, NAN, NAN, NAN)),
+    MavCase("mav-huge-quaternion", "ignored", "quaternion not of unit length",
+            lambda s, m: s.gimbal_manager_set_attitude_send(1, 154, 0, 0, [1e6, 0, 0, 0], NAN, NAN, NAN)),
+    MavCase("mav-half-nan-quaternion", "ignored", "quaternion partly not a number",
+            lambda s, m: s.gimbal_manager_set_attitude_send(1, 154, 0, 0, [1.0, NAN, 0, 0], NAN, NAN, NAN)),
+    MavCase("mav-pitchyaw-all-nan", "ignored", "nothing set (all NaN)",
+            lambda s, m: s.gimbal_manager_set_pitchyaw_send(1, 154, 0, 0, NAN, NAN, NAN, NAN)),
+    MavCase("mav-rates-1e9", "ignored", "rate beyond the max speed",
+            lambda s, m: s.gimbal_manager_set_pitchyaw_send(1, 154, 0, 0, NAN, NAN, 1e9, 0.0)),
+    MavCase("mav-attitude-rates-1e9", "ignored", "rate beyond the max speed",
+            lambda s, m: s.gimbal_manager_set_attitude_send(1, 154, 0, 0, [NAN] * 4, NAN, NAN, -1e9)),
+    MavCase("mav-unknown-device-id", "ignored", "unknown gimbal device id",
+            lambda s, m: s.gimbal_manager_set_pitchyaw_send(1, 154, 0, 9, 0.1, 0.2, NAN, NAN)),
+    MavCase("mav-for-another-component", "ignored", "not for this component",
+            lambda s, m: s.gimbal_manager_set_pitchyaw_send(1, 99, 0, 0, 0.1, 0.2, NAN, NAN)),
+    MavCase("mav-manual-control-beyond-one", "ignored", "manual control beyond -1..1",
+            lambda s, m: s.gimbal_manager_set_manual_control_send(1, 154, 0, 0, 5.0, 0.0, NAN, NAN)),
+    MavCase("mav-setpoint-from-a-client-without-control", "ignored", "not in control",
+            lambda s, m: s.gimbal_manager_set_pitchyaw_send(1, 154, 0, 0, 0.1, 0.2, NAN, NAN), sender="other"),
+    MavCase("mav-command-from-a-client-without-control", "ignored", "not in control",
+            _cmd("MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW", -10.0, 20.0, NAN, NAN, 0, 0), ack="MAV_RESULT_DENIED",
+            sender="other"),
+    MavCase("mav-unsupported-command", "ignored", "unsupported command", _cmd("MAV_CMD_DO_MOUNT_CONTROL", 1, 2, 3),
+            ack="MAV_RESULT_UNSUPPORTED"),
+    MavCase("mav-roi-latitude-91", "ignored", "ROI location out of range",
+            _cmd_int("MAV_CMD_DO_SET_ROI_LOCATION", 3, 910_000_000, 0, 10.0), ack="MAV_RESULT_DENIED"),
+    MavCase("mav-vehicle-attitude-zero-quaternion", "ignored", "vehicle attitude not a unit quaternion",
+            lambda s, m: s.autopilot_state_for_gimbal_device_send(1, 154, 0, [0.0] * 4, 0, 0, 0, 0, 0, 0, 0, 0, 0)),
+    MavCase("mav-request-an-unknown-message", "ignored", "message not provided",
+            _cmd("MAV_CMD_REQUEST_MESSAGE", 9999), ack="MAV_RESULT_UNSUPPORTED"),
+    MavCase("mav-message-interval-negative", "ignored", "message interval out of range",
+            _cmd("MAV_CMD_SET_MESSAGE_INTERVAL", 285, -5.0), ack="MAV_RESULT_DENIED"),
+    MavCase("mav-unsigned-with-signing-on", "dropped", "bad signature",
+            lambda s, m: s.gimbal_manager_set_pitchyaw_send(1, 154, 0, 0, 0.1, 0.2, NAN, NAN), signing=True),
+    MavCase("mav-garbage-bytes", "dropped", "bad data",
+            lambda s, m: s.file.write(b"\xfd\x09\x00\x00\x07\xff\xbe\x1b\x01\x00" + bytes(range(9)) + b"\x00\x00"),
+            sender="raw"),
+]
+
+
+@pytest.mark.parametrize("case", MAV_CASES, ids=[c.id for c in MAV_CASES])
+def test_bad_mavlink_message_is_counted_or_refused_and_nothing_moves(case: MavCase, tmp_path: Path) -> None:
+    pytest.importorskip("pymavlink")
+    from pantilt.mavlink import GimbalEndpoint, load_mavutil
+
+    mavutil = load_mavutil()
+    m = mavutil.mavlink
+    tree = default_config().to_data()
+    key = bytes(range(32))
+    if case.signing:
+        (tmp_path / "key").write_text(key.hex())
+        tree["mavlink"] = {"signing_key_file": str(tmp_path / "key")}
+    ctx = Ctx(tmp_path)
+    bus = ctx.mock_bus()
+    rig = PanTiltController(parse_config(tree, source="<case>"), bus=bus, clock=bus.clock)
+    link = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255, source_component=190)
+    endpoint = None
+    try:
+        rig.connect()
+        endpoint = GimbalEndpoint(rig, connection=f"udpout:127.0.0.1:{link.port.getsockname()[1]}")
+        endpoint.start()
+        while link.recv_match(blocking=False) is not None:
+            pass  # the endpoint's first heartbeat: now the link knows where the endpoint is
+        assert link.clients, "no heartbeat from the endpoint at start"
+        gcs = m.MAVLink(link, srcSystem=255, srcComponent=190)
+        other = m.MAVLink(link, srcSystem=250, srcComponent=190)
+        if case.signing:
+            gcs.signing.secret_key = None  # (unsigned: the endpoint has the key, the client does not)
+        else:
+            gcs.heartbeat_send(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
+            gcs.command_long_send(1, 154, m.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, 0, -2, -2, -2, -2, 0, 0, 0)
+            endpoint.run_for(0.05)
+            assert endpoint.control[0] == (255, 190), "the ground station did not get control"
+        bus.clear_transactions()
+        before = dict(getattr(endpoint.stats, case.counter))
+        setpoint = rig.loop.setpoint
+        case.send({"gcs": gcs, "other": other, "raw": gcs}[case.sender], m)
+        endpoint.run_for(0.2)
+        after = dict(getattr(endpoint.stats, case.counter))
+        assert after.get(case.reason, 0) - before.get(case.reason, 0) == 1, (case.id, before, after)
+        assert rig.loop.setpoint is setpoint  # the setpoint did not change
+        assert not bus.writes(item="Goal Position"), bus.writes(item="Goal Position")
+        assert "internal error" not in endpoint.stats.ignored
+        acks = []
+        while (msg := link.recv_match(type="COMMAND_ACK", blocking=False)) is not None:
+            acks.append((msg.target_system, m.enums["MAV_RESULT"][msg.result].name))
+        sender_id = 250 if case.sender == "other" else 255
+        mine = [result for target, result in acks if target == sender_id and result != "MAV_RESULT_ACCEPTED"]
+        assert mine == ([case.ack] if case.ack else []), acks
+    finally:
+        if endpoint is not None:
+            endpoint.stop()
+        rig.close()
+        link.close()
+        bus.close()
+
+
+def test_the_catalogue_grows_by_at_least_40_cases_across_this_rounds_surfaces() -> None:
+    # Places, the live loop, tours, jog, scripts, images (the main table) and MAVLink messages (the table above).
+    new = ("geo", "site", "landmark", "loop", "tour", "jog", "nudge", "play", "pixel", "bbox", "mav")
+    ours = [c.id for c in CASES if any(word in c.id for word in new)] + [c.id for c in MAV_CASES]
+    assert len(ours) >= 40, ours
+    assert all(any(c.id.startswith(f"{kind}-") for c in CASES if "pixel" in c.id) for kind in ("stream", "cli"))
+    assert len(MAV_CASES) >= 15

@@ -102,6 +102,9 @@ class Setpoints:
                 raise Refused("quaternion not of unit length")
             self._orientation(unit, flags, source)
             return
+        if not all(math.isnan(v) for v in values):
+            # NaN in all four says "no attitude, the rates"; NaN or inf in some of them says nothing clear
+            raise Refused("quaternion partly not a number")
         self._rates(pitch_rate, yaw_rate, flags, source, from_command=from_command)
 
     def pitch_yaw(
