@@ -23,6 +23,7 @@ import math
 import os
 import random
 import string
+import struct
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -765,6 +766,15 @@ seed = 3
 lost_after_s = 0.5
 hold_s = 2.0
 on_lost = "home"
+
+[mavlink]
+connection = "udpin:127.0.0.1:14560"
+system_id = 2
+component_id = 154
+gimbal_device_id = 1
+status_rate_hz = 20.0
+allowed_systems = [255, 1]
+control_timeout_s = 5.0
 """).replace("hfov_deg = 70.0", "fx_px = 900.0\nfy_px = 901.0\ncx_px = 640.5\ncy_px = 359.0\n"
             "distortion = [-0.2, 0.05, 0.001, -0.001, 0.0]")
 CONFIG_TEXTS = [_SIM_TEXT, _SIM_WITH_EVERYTHING] + [
@@ -777,7 +787,8 @@ toml_literals = st.sampled_from(
      '"dxlsim://?ids=1,1"', '"/dev/nope"', '"nope://x"', '"xm430-w350"', '"ax-12a"', '"xl320"', "4096", "57600",
      "[1.0, 0.0, 0.0, 0.0]", "[0, 0, 0, 0]", "[2, 0, 0, 0]", "=", "[", '"',
      '"forever"', '"random"', '"msl"', '"relative"', "[91, 0, 0]", "[0, 181, 0]", "[0.0, 0.0]",
-     '[{ preset = "nope" }]', '[{ preset = "home", dwell_s = 0 }]', "[{}]", '[{ pan_deg = 1e9, tilt_deg = 0 }]'],
+     '[{ preset = "nope" }]', '[{ preset = "home", dwell_s = 0 }]', "[{}]", '[{ pan_deg = 1e9, tilt_deg = 0 }]',
+     '"udpout:0.0.0.0:1"', '"tcp:nope"', "[256]", "[0]", "[-1, 2]", "300", "7"],
 )
 
 
@@ -1466,3 +1477,104 @@ def test_fuzz_helpers_mutate_and_chunk_as_documented() -> None:
     assert mutate(data, [("prefix", 0, 1, b"ab")]) == b"ab" + data
     assert b"".join(chunked(data, [5, 40, 3])) == data
     assert [len(c) for c in chunked(data, [5, 3])] == [3, 2, 27]
+
+
+# --------------------------------------------------------------------------- MAVLink messages (issue 15)
+
+mav_floats = (
+    st.floats(-3.5, 3.5, width=32)
+    | st.floats(allow_nan=True, allow_infinity=True, width=32)
+    | st.sampled_from([0.0, -0.0, 1.0, -1.0, 1e9, -1e9, 3.4e38, math.nan, math.inf, -math.inf, 0.5, math.pi])
+)
+mav_ids = st.sampled_from([0, 1, 154, 255, 2, 99]) | st.integers(0, 255)
+mav_u32 = st.sampled_from([0, 1, 2, 4, 8, 16, 32, 64, 127, 0xFFFFFFFF]) | st.integers(0, 0xFFFFFFFF)
+mav_q = st.lists(mav_floats, min_size=4, max_size=4) | st.lists(st.floats(-1, 1), min_size=4, max_size=4).map(
+    lambda v: [c / (math.sqrt(sum(x * x for x in v)) or 1.0) for c in v]  # unit (or zero) quaternions too
+) | st.sampled_from(
+    [[1.0, 0.0, 0.0, 0.0], [0.0] * 4, [math.nan] * 4, [0.9239, 0.0, 0.0, 0.3827], [1e6, 0, 0, 0]]
+)
+_COMMANDS = [1000, 1001, 195, 197, 512, 511, 205, 12345, 0, 400]  # pitchyaw, configure, ROI, ROI none, ...
+
+
+@st.composite
+def mavlink_messages(draw: st.DrawFn) -> tuple[str, tuple[Any, ...]]:
+    """(the message's name in pymavlink, its fields): every message the endpoint handles, fields at random."""
+    # mostly this gimbal (system 1, component 154), also broadcasts and others
+    target = draw(st.sampled_from([(1, 154)] * 6 + [(0, 0), (1, 0), (0, 154)]) | st.tuples(mav_ids, mav_ids))
+    kind = draw(st.sampled_from(["set_attitude", "set_pitchyaw", "manual", "device", "vehicle", "attitude_q",
+                                 "command_long", "command_int", "heartbeat"]))
+    f = lambda: draw(mav_floats)  # noqa: E731
+    device = st.sampled_from([0, 1, 1, 154]) | mav_ids
+    if kind == "set_attitude":
+        return "gimbal_manager_set_attitude", (*target, draw(mav_u32), draw(device), draw(mav_q), f(), f(), f())
+    if kind == "set_pitchyaw":
+        return "gimbal_manager_set_pitchyaw", (*target, draw(mav_u32), draw(device), f(), f(), f(), f())
+    if kind == "manual":
+        return "gimbal_manager_set_manual_control", (*target, draw(mav_u32), draw(device), f(), f(), f(), f())
+    if kind == "device":
+        return "gimbal_device_set_attitude", (*target, draw(st.integers(0, 0xFFFF)), draw(mav_q), f(), f(), f())
+    if kind == "vehicle":
+        return "autopilot_state_for_gimbal_device", (
+            *target, draw(st.integers(0, 2**63)), draw(mav_q), draw(st.integers(0, 0xFFFFFFFF)), f(), f(), f(),
+            draw(st.integers(0, 0xFFFFFFFF)), f(), draw(st.integers(0, 0xFFFF)), draw(st.integers(0, 255)), f(),
+        )
+    if kind == "attitude_q":
+        return "attitude_quaternion", (draw(st.integers(0, 0xFFFFFFFF)), f(), f(), f(), f(), f(), f(), f(),
+                                       [f(), f(), f(), f()])
+    if kind == "command_long":
+        return "command_long", (*target, draw(st.sampled_from(_COMMANDS) | st.integers(0, 0xFFFF)),
+                                draw(st.integers(0, 255)), *(f() for _ in range(7)))
+    if kind == "command_int":
+        return "command_int", (*target, draw(st.integers(0, 255)), draw(st.sampled_from(_COMMANDS)), 0, 0,
+                               f(), f(), f(), f(), draw(st.integers(-(2**31), 2**31 - 1)),
+                               draw(st.integers(-(2**31), 2**31 - 1)), f())
+    return "heartbeat", (draw(st.integers(0, 255)), draw(st.integers(0, 255)), draw(st.integers(0, 255)),
+                         draw(mav_u32), draw(st.integers(0, 255)))
+
+
+@pytest.fixture(scope="module")
+def mav_rig() -> Iterator[tuple[Any, Any, Any, Any]]:
+    """The built-in rig on a MockBus and a manual clock, the endpoint around it, and a ground station's link."""
+    pytest.importorskip("pymavlink")
+    from pantilt.mavlink import GimbalEndpoint, load_mavutil
+
+    mavutil = load_mavutil()
+    clock = ManualClock()
+    servos = [SimServo(get_model("xm430-w350"), i, clock=clock, firmware=46) for i in (1, 2)]
+    bus = MockBus(servos, clock=clock, advance_s=0.0005)
+    rig = PanTiltController(default_config(), bus=bus, clock=clock)
+    rig.connect()
+    link = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255, source_component=190)
+    endpoint = GimbalEndpoint(rig, connection=f"udpout:127.0.0.1:{link.port.getsockname()[1]}")
+    endpoint.start()
+    while link.recv_match(blocking=False) is not None:
+        pass  # the first heartbeat: the link learns where the endpoint is
+    yield endpoint, rig, bus, link
+    print("mavlink fuzz:", endpoint.stats.summary(), "applied", dict(endpoint.stats.applied))  # shown with -s
+    endpoint.stop()
+    rig.close()
+    link.close()
+    bus.close()
+
+
+@fuzz(300)
+@given(st.lists(mavlink_messages(), min_size=1, max_size=4), st.sampled_from([(255, 190), (1, 1), (250, 190)]))
+def test_mavlink_messages_with_random_fields_never_raise_nor_move_beyond_the_limits(
+    mav_rig: tuple[Any, Any, Any, Any], messages: list[tuple[str, tuple[Any, ...]]], source: tuple[int, int]
+) -> None:
+    endpoint, rig, bus, link = mav_rig
+    sender = link.mav.__class__(link, srcSystem=source[0], srcComponent=source[1])
+    for name, fields in messages:
+        try:
+            getattr(sender, f"{name}_send")(*fields)
+        except (struct.error, OverflowError, ValueError):
+            assume(False)  # a value pymavlink cannot pack is not a message anyone can send
+    endpoint.run_for(0.03)  # polls, runs three cycles, sends what is due: never raises
+    failed = {k: v for k, v in endpoint.stats.ignored.items() if k == "internal error" or k.startswith("failed:")}
+    assert failed == {}, failed
+    pan, tilt = rig.config.pan.joint(), rig.config.tilt.joint()
+    for servo_id, joint in ((rig.config.pan.id, pan), (rig.config.tilt.id, tilt)):
+        lo, hi = joint.tick_limits
+        for value in bus.written_values(servo_id, "Goal Position"):
+            assert lo <= value <= hi, (servo_id, value, (lo, hi))
+    assert rig.loop.fatal is None and rig.fault is None
