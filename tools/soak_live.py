@@ -221,6 +221,7 @@ class _LiveSoak:
         self.rng = random.Random(opts.seed)
         self.goals: list[tuple[float, tuple[float, float] | None]] = []  # (clock time, goal) of each cycle
         self._b_ignored_sent = 0
+        self._b_commands = (0, 0)  # (B's PITCHYAW commands sent, acknowledged)
 
     # ------------------------------------------------------------------ the hooks
 
@@ -321,6 +322,7 @@ class _LiveSoak:
         primary_was: Any = None  # nobody has control at the start
         last_a_heartbeat = last_a_rates = None
         a_rates_sent = b_ignored_sent = 0
+        b_commands: list[bool] = []  # per PITCHYAW command B sent: whether A had control then
         a_lost_at = end
         bad_kinds = ("nan quaternion", "huge quaternion", "huge rates", "unknown device", "garbage")
         while clock.now() < end - 1e-9:
@@ -348,8 +350,14 @@ class _LiveSoak:
                     clients.heartbeat(A)
                     last_a_heartbeat = now
                 if every(0.05):
-                    pitch_rate = rng.uniform(-1.5, 1.5) * tilt_max
-                    yaw_rate = rng.uniform(-1.5, 1.5) * pan_max
+                    if now < marks["a_silent"] - 1.0:
+                        pitch_rate = rng.uniform(-1.5, 1.5) * tilt_max
+                        yaw_rate = rng.uniform(-1.5, 1.5) * pan_max
+                    else:
+                        # The last second: a steady 20 °/s toward the middle of the pan range, so that the rig is
+                        # turning, away from a limit, when A falls silent (the deadman has something to stop).
+                        state = rig.loop.latest_state()
+                        pitch_rate, yaw_rate = 0.0, math.copysign(20 * DEG, state.pan if state else 1.0)
                     clients.senders[A].gimbal_manager_set_pitchyaw_send(
                         GIMBAL[0], GIMBAL[1], 0, 0, math.nan, math.nan, pitch_rate, yaw_rate
                     )
@@ -364,6 +372,7 @@ class _LiveSoak:
                     b_ignored_sent += 1
                 if every(1.0):
                     clients.command(B, m.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, -10.0, 20.0, math.nan, math.nan, 0, 0)
+                    b_commands.append(endpoint.control[0] == A)  # acked in order: the k-th ack is for the k-th
             if marks["b_takes"] <= now < marks["b_releases"]:
                 if primary_was != B and endpoint.control[0] != B and every(0.5):
                     clients.command(B, m.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, -2, -2, -2, -2)
@@ -401,11 +410,14 @@ class _LiveSoak:
                 primary_was = primary
             yaw += 30 * DEG * period
             tick += 1
-        r.b_acks = Counter(
+        acks = [
             m.enums["MAV_RESULT"][ack.result].name
             for ack in clients.inbox
             if ack.command == m.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW and ack.target_system == B[0]
-        )
+        ]
+        # B's commands while A had control (after A's control timed out, nobody has it: B may drive then)
+        r.b_acks = Counter(a for a, while_a in zip(acks, b_commands, strict=False) if while_a)
+        self._b_commands = (len(b_commands), len(acks))
         self._deadman(last_a_rates, a_lost_at)
         r.samples.setdefault("counts", []).append(
             f"A sent {a_rates_sent} rate setpoints; B sent {b_ignored_sent} setpoints while A had control"
@@ -464,16 +476,21 @@ class _LiveSoak:
         denied = r.b_acks.get("MAV_RESULT_DENIED", 0)
         r.checks.append(Check(
             "B ignored while A had control",
-            not_in_control >= self._b_ignored_sent > 0 and denied >= 1 and r.b_acks.get("MAV_RESULT_ACCEPTED", 0) == 0,
+            not_in_control >= self._b_ignored_sent > 0
+            and denied >= 1
+            and denied == sum(r.b_acks.values())
+            and self._b_commands[0] == self._b_commands[1],
             f"{not_in_control} setpoints ignored as not in control (B sent {self._b_ignored_sent} while A had it); "
-            f"B's PITCHYAW commands: {_inline(r.b_acks)}",
+            f"B's PITCHYAW commands while A had control: {_inline(r.b_acks)} ({self._b_commands[1]} of "
+            f"{self._b_commands[0]} commands acknowledged)",
         ))
         r.checks.append(Check(
             "A's rates stopped by the deadman",
-            r.deadman_s is not None and r.deadman_s <= r.deadman_bound_s,
+            r.deadman_s is not None and opts.setpoint_timeout_s <= r.deadman_s <= r.deadman_bound_s,
             (f"at rest {r.deadman_s:.3f} s after A's last rate setpoint" if r.deadman_s is not None
              else "never at rest")
-            + f", bound {r.deadman_bound_s:.3f} s (setpoint_timeout_s + deceleration + 3 periods)",
+            + f", not before setpoint_timeout_s {opts.setpoint_timeout_s:g} s and within {r.deadman_bound_s:.3f} s "
+            "(+ deceleration + 3 periods)",
         ))
         faulted = sum(r.injected.values())
         r.checks.append(Check(
