@@ -71,7 +71,8 @@ the smallest move). A point on the pan axis (straight above or below the rig) ke
 zenith.
 """
 
-from pantilt.kinematics.batch import JointTrajectory
+from typing import TYPE_CHECKING, Any
+
 from pantilt.kinematics.geometry import (
     FAR_POINT,
     LIMIT_TOLERANCE,
@@ -81,8 +82,33 @@ from pantilt.kinematics.geometry import (
     JointTarget,
     PanTiltGeometry,
 )
-from pantilt.kinematics.sighting import RESIDUAL_BOUND, HeadingFit, Sighting, fit_heading
 from pantilt.kinematics.site import ALTITUDES, Altitude, Site
+
+if TYPE_CHECKING:
+    from pantilt.kinematics.batch import JointTrajectory
+    from pantilt.kinematics.sighting import RESIDUAL_BOUND, HeadingFit, Sighting, fit_heading
+
+# Loaded when first asked for: the batch solver and the heading fit are big, and most commands (a solve, an aim)
+# need neither; a command's start-up is the price of what it imports.
+_LAZY = {
+    "JointTrajectory": "pantilt.kinematics.batch",
+    "RESIDUAL_BOUND": "pantilt.kinematics.sighting",
+    "HeadingFit": "pantilt.kinematics.sighting",
+    "Sighting": "pantilt.kinematics.sighting",
+    "fit_heading": "pantilt.kinematics.sighting",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'pantilt.kinematics' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "ALTITUDES",

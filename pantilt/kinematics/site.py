@@ -42,11 +42,10 @@ atan2s and length of its ENU vector.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
-from typing import Final, Literal, TypeAlias
-
-import pymap3d
+from typing import Any, Final, Literal, TypeAlias
 
 from pantilt._validate import real
 from pantilt.errors import InputError
@@ -88,7 +87,13 @@ MIN_RANGE_M: Final = 1e-3
 
 _HALF_PI: Final = 0.5 * math.pi
 #: pymap3d's WGS84, made once (its functions otherwise build it again on every call).
-_WGS84: Final = pymap3d.Ellipsoid.from_name("wgs84")
+@functools.cache
+def _geodesy() -> tuple[Any, Any]:
+    """pymap3d and its WGS84 ellipsoid, imported at the first place on the globe (a command that never meets
+    one, such as a plain aim, does not pay for the import)."""
+    import pymap3d
+
+    return pymap3d, pymap3d.Ellipsoid.from_name("wgs84")
 
 
 def _finite(value: object, what: str) -> float:
@@ -176,7 +181,7 @@ class Site:
     # Derived once: world → ENU rotation, its inverse, and the origin in ECEF (metres).
     _to_enu: Matrix3 = field(init=False, repr=False, compare=False)
     _from_enu: Matrix3 = field(init=False, repr=False, compare=False)
-    _origin_ecef: Vec3 = field(init=False, repr=False, compare=False)
+    _origin_ecef: Vec3 | None = field(init=False, repr=False, compare=False)  # the site's ECEF, at first use
 
     def __post_init__(self) -> None:
         lat, lon, _ = check_place_deg(self.lat_deg, self.lon_deg, 0.0, what="site")
@@ -212,10 +217,19 @@ class Site:
         q = Quaternion.from_euler(math.radians(90.0 - heading), math.radians(pitch), math.radians(roll))
         to_enu = tuple(tuple(float(v) for v in row) for row in q.to_matrix())
         from_enu = tuple(tuple(to_enu[j][i] for j in range(3)) for i in range(3))
-        x0, y0, z0 = pymap3d.geodetic2ecef(lat, lon, height, ell=_WGS84)
         object.__setattr__(self, "_to_enu", to_enu)
         object.__setattr__(self, "_from_enu", from_enu)
-        object.__setattr__(self, "_origin_ecef", (float(x0), float(y0), float(z0)))
+        object.__setattr__(self, "_origin_ecef", None)
+
+    def _origin(self) -> Vec3:
+        """The site's point in ECEF (metres), computed at the first place asked of it."""
+        origin = self._origin_ecef
+        if origin is None:
+            pymap3d, wgs84 = _geodesy()
+            x0, y0, z0 = pymap3d.geodetic2ecef(self.lat_deg, self.lon_deg, self.height_m, ell=wgs84)
+            origin = (float(x0), float(y0), float(z0))
+            object.__setattr__(self, "_origin_ecef", origin)
+        return origin
 
     # ----------------------------------------------------------------------------------- datums
 
@@ -253,8 +267,9 @@ class Site:
     def to_enu(self, lat: float, lon: float, height: float) -> Vec3:
         """The ENU vector (metres, at and from the site's point) of a place: latitude, longitude in radians,
         height above the ellipsoid in metres (pymap3d: the place's ECEF minus the site's, turned into ENU)."""
-        x, y, z = pymap3d.geodetic2ecef(lat, lon, height, ell=_WGS84, deg=False)
-        x0, y0, z0 = self._origin_ecef
+        pymap3d, wgs84 = _geodesy()
+        x, y, z = pymap3d.geodetic2ecef(lat, lon, height, ell=wgs84, deg=False)
+        x0, y0, z0 = self._origin()
         lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
         east, north, up = pymap3d.ecef2enuv(float(x) - x0, float(y) - y0, float(z) - z0, lat0, lon0, deg=False)
         return float(east), float(north), float(up)
@@ -268,9 +283,10 @@ class Site:
         """``(lat, lon, height)`` — radians, metres above the ellipsoid — of a world point (metres)."""
         east, north, up = self.enu_from_world(point)
         lat0, lon0 = math.radians(self.lat_deg), math.radians(self.lon_deg)
+        pymap3d, wgs84 = _geodesy()
         u, v, w = pymap3d.enu2uvw(east, north, up, lat0, lon0, deg=False)
-        x0, y0, z0 = self._origin_ecef
-        lat, lon, height = pymap3d.ecef2geodetic(x0 + float(u), y0 + float(v), z0 + float(w), ell=_WGS84, deg=False)
+        x0, y0, z0 = self._origin()
+        lat, lon, height = pymap3d.ecef2geodetic(x0 + float(u), y0 + float(v), z0 + float(w), ell=wgs84, deg=False)
         return float(lat), float(lon), float(height)
 
     def aer(self, lat: float, lon: float, height: float, observer: Vec3 = (0.0, 0.0, 0.0)) -> Vec3:
