@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -19,7 +20,6 @@ from pantilt.kinematics import PanTiltGeometry, Site
 
 SECTION = "geo"
 
-_SITE = (47.3769, 8.5417, 408.0)  # lat, lon (degrees), height above the ellipsoid (m)
 
 
 def _geo_reference_error() -> tuple[float, float, int]:
@@ -53,27 +53,44 @@ def _geo_reference_error() -> tuple[float, float, int]:
     return worst_az, worst_el, count
 
 
+def _solve_stdin(text: str) -> Callable[[], Any]:
+    """``pantilt solve --stdin --json`` on the built-in rig, in this process, reading ``text``."""
+    from pantilt.cli import main
+
+    def run() -> None:
+        stdin, stdout = sys.stdin, sys.stdout
+        sys.stdin, sys.stdout = io.StringIO(text), io.StringIO()
+        try:
+            status = main(["solve", "--stdin", "--json"])
+        finally:
+            sys.stdin, sys.stdout = stdin, stdout
+        if status != 0:
+            raise RuntimeError(f"pantilt solve --stdin exited {status}")
+
+    return run
+
+
 def run(quick: bool) -> list[Row]:
-    from pantilt.cli.solve import _stream
     from pantilt.config import default_config
 
     rows: list[Row] = []
-    # The built-in rig's camera offset, at a site facing 30° east of north.
-    geometry = PanTiltGeometry(camera_offset=default_config().geometry().camera_offset, site=Site(*_SITE, 30.0))
+    # The built-in rig: its camera offset and its site (what `pantilt solve` without --config solves for).
+    geometry = default_config().geometry()
+    site = geometry.site
+    assert site is not None
     n = 2_000 if quick else 10_000
     rng = np.random.default_rng(13)
     # Places within 20 km of the site and 200 m below to 1 km above it; the same places as world points.
-    lat = _SITE[0] + rng.uniform(-0.18, 0.18, n)
-    lon = _SITE[1] + rng.uniform(-0.25, 0.25, n)
-    height = _SITE[2] + rng.uniform(-200.0, 1000.0, n)
+    lat = site.lat_deg + rng.uniform(-0.18, 0.18, n)
+    lon = site.lon_deg + rng.uniform(-0.25, 0.25, n)
+    height = site.height_m + rng.uniform(-200.0, 1000.0, n)
     places = list(zip(lat.tolist(), lon.tolist(), height.tolist(), strict=True))
     geo_lines = [json.dumps({"geo": [a, b, h]}) for a, b, h in places]
     points = [geometry.geo_to_world(math.radians(a), math.radians(b), h) for a, b, h in places]
     point_lines = [json.dumps({"point": [float(c) for c in p]}) for p in points]
 
     def stream(lines: list[str]) -> Callable[[], Any]:
-        text = "\n".join(lines) + "\n"
-        return lambda: _stream(io.StringIO(text), io.StringIO(), geometry, None, (0.0, 0.0), False)
+        return _solve_stdin("\n".join(lines) + "\n")
 
     label = f"{n:,}".replace(",", " ")
     stats = interleaved({"point": stream(point_lines), "geo": stream(geo_lines)}, repeat=3 if quick else 5)
