@@ -21,7 +21,6 @@ from pantilt.kinematics import PanTiltGeometry, Site
 SECTION = "geo"
 
 
-
 def _geo_reference_error() -> tuple[float, float, int]:
     """The largest azimuth and elevation error (degrees) of PanTiltGeometry.aer against the geodesic reference,
     over sites at mid-latitudes, the equator, the antimeridian and near both poles, places 100 m to 20 km away
