@@ -318,6 +318,23 @@ def test_pose_at_interpolates_the_history_and_refuses_times_outside_it(backend: 
     rig.close()
 
 
+@both
+def test_the_pose_history_covers_a_planned_move_too(backend: str) -> None:
+    # A planned move is the servos' own profile, its wait polls the state: those reads are history as well, so a
+    # frame captured during the move is seen from where the rig really was (not a line across the gap).
+    rig, _bus = make_rig(backend)
+    start = rig.clock.now()
+    rig.move_joints(60 * DEG, 0.0, wait=True)
+    end = rig.clock.now()
+    during = [p for p in rig.loop.history() if start < p.time < end]
+    assert len(during) >= 10
+    pans = [p.pan for p in during]
+    assert pans == sorted(pans) and pans[0] < 30 * DEG < pans[-1]  # the move, read along the way
+    for pose in during[:: max(1, len(during) // 5)]:
+        assert rig.pose_at(pose.time).pan == pytest.approx(pose.pan)
+    rig.close()
+
+
 # --------------------------------------------------------------------------- timed moves
 
 

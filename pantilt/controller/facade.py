@@ -420,7 +420,9 @@ class PanTiltController:
             latest = loop.latest_state()
             if latest is not None and self._clock.now() - latest.time_s <= 2.5 * loop.period:
                 return latest
-        return self._checked_state(self._family.state_items, check_health)
+        state = self._checked_state(self._family.state_items, check_health)
+        loop.remember(state)  # a read between the loop's cycles (a planned move's wait) is history too
+        return state
 
     def _checked_state(self, items: Sequence[str], check_health: bool) -> RigState:
         requests = self._state_requests if items is self._family.state_items else self._track_requests

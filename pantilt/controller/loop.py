@@ -475,6 +475,11 @@ class ControlLoop:
 
     # ------------------------------------------------------------------ the history
 
+    def remember(self, state: RigState) -> None:
+        """Keep a state read outside the loop's cycles (``state()``, a planned move's wait) in the pose history
+        too, so that :meth:`pose_at` covers planned moves as well as the loop's own motion."""
+        self._remember(state)
+
     def _remember(self, state: RigState) -> None:
         pose = Pose(
             state.time_s,
