@@ -184,9 +184,10 @@ def loads_config(text: str, *, source: str = "<string>") -> RigConfig:
     return parse_config(parse_toml(text, source), source=source)
 
 
+@functools.cache
 def default_config() -> RigConfig:
     """The built-in simulated rig: two emulated XM430-W350 behind ``dxlsim://`` (the package's copy of
-    ``config/sim.toml``)."""
+    ``config/sim.toml``). Read once (a RigConfig is immutable): commands ask for it more than once."""
     text = importlib.resources.files("pantilt").joinpath("data/sim.toml").read_text(encoding="utf-8")
     return loads_config(text, source=BUILTIN_SOURCE)
 
