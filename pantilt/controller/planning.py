@@ -271,16 +271,8 @@ class GoalLimiter:
             desired = min(max(desired, -brake), brake)
         else:
             desired = min(max(desired, -room / dt), room / dt)
-        dv = accel * dt
-        velocity = min(max(desired, self.velocity - dv), self.velocity + dv)
-        position = self.position + velocity * dt
-        if position < self.low:
-            position, velocity = self.low, 0.0
-        elif position > self.high:
-            position, velocity = self.high, 0.0
-        self.position = position
+        position = self._advance(desired, dt)
         self.target = position
-        self.velocity = velocity
         return position
 
     def step(self, target: float, dt: float) -> float:
@@ -296,6 +288,11 @@ class GoalLimiter:
         if self.accel < math.inf:  # (with no acceleration limit, inf·0 would be NaN)
             close = min(math.sqrt(2.0 * self.accel * abs(gap)), close)
         desired = min(max(feed + math.copysign(close, gap), -speed), speed)
+        return self._advance(desired, dt)
+
+    def _advance(self, desired: float, dt: float) -> float:
+        """Move ``dt`` s on at the velocity nearest ``desired`` (rad/s) that a change of at most ``max_accel·dt``
+        reaches, stopping at a limit rather than passing it; the new goal (rad)."""
         dv = self.accel * dt
         velocity = min(max(desired, self.velocity - dv), self.velocity + dv)
         position = self.position + velocity * dt
